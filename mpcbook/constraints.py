@@ -57,6 +57,7 @@ __all__ = [
     "free_side",
     "side_gaps",
     "tangent_halfspace",
+    "tangent_halfspaces",
     "TangentHalfspace",
 ]
 
@@ -223,3 +224,42 @@ def tangent_halfspace(obstacle: Obstacle, X_ref: float, Y_ref: float, psi_ref: f
     touch = obstacle.center + r * nu
     return TangentHalfspace(a=float(nu[0]), b=float(nu[1]), c=float(nu @ obstacle.center + r),
                             touch=(float(touch[0]), float(touch[1])))
+
+
+def tangent_halfspaces(obstacle: Obstacle, X_ref: np.ndarray, Y_ref: np.ndarray, psi_ref: np.ndarray,
+                       side: int, margin: np.ndarray | float = 0.0,
+                       max_tilt: float = math.radians(60.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`tangent_halfspace` for a whole horizon at once (eq. 8, one row per step).
+
+    The same construction written on arrays, so a sample of the LPVMPC costs a few vector
+    operations instead of one call per predicted step (the tests check that both agree).
+
+    Parameters
+    ----------
+    obstacle : Obstacle
+        The circle of eq. (7).
+    X_ref, Y_ref, psi_ref : numpy.ndarray, shape (n,)
+        Reference points (m) and headings (rad) of the predicted steps.
+    side : {+1, -1}
+        Free side of the road (:func:`free_side`).
+    margin : float or numpy.ndarray, shape (n,)
+        Added to the radius, m (per step when an array).
+    max_tilt : float
+        Largest angle between the half-space normal and the road normal, rad.
+
+    Returns
+    -------
+    a, b, c : numpy.ndarray, shape (n,)
+        Rows ``a X + b Y >= c`` with ``(a, b)`` unit vectors.
+    """
+    if side not in (1, -1):
+        raise ValueError("side must be +1 (left) or -1 (right)")
+    r = obstacle.radius + np.asarray(margin, dtype=float)
+    cos_t, sin_t = np.cos(psi_ref), np.sin(psi_ref)  # road direction t
+    s = cos_t * (X_ref - obstacle.x) + sin_t * (Y_ref - obstacle.y)  # along-road offset from the centre
+    limit = math.sin(max_tilt)
+    sin_phi = np.clip(s / r, -limit, limit)
+    cos_phi = np.sqrt(1.0 - sin_phi**2)
+    a = -side * cos_phi * sin_t + sin_phi * cos_t  # nu = cos(phi) n + sin(phi) t
+    b = side * cos_phi * cos_t + sin_phi * sin_t
+    return a, b, a * obstacle.x + b * obstacle.y + r

@@ -102,6 +102,8 @@ def horizon_window(reference: np.ndarray, k: int, horizon: int) -> np.ndarray:
     numpy.ndarray, shape (horizon + 1, 6)
         ``z_ref_{i|k}`` for ``i = 0..N`` (end-of-road convention: hold the last row).
     """
+    if 0 <= k and k + horizon < len(reference):  # inside the road: a copy of the slice
+        return reference[k:k + horizon + 1].copy()
     idx = np.minimum(np.arange(k, k + horizon + 1), len(reference) - 1)
     return reference[idx]
 

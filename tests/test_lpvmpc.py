@@ -9,7 +9,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from mpcbook.constraints import Obstacle, lateral_error, obstacle_clearance
+from mpcbook.constraints import Obstacle, lateral_error, obstacle_clearance, tangent_halfspace
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
 from mpcbook.controllers.scheduling import Algorithm1, chord_margin, initial_schedule, schedule_from_plan, shifted_plan
@@ -267,6 +267,67 @@ def test_chord_margin_keeps_chords_out_of_the_disc():
         p2 = rp * np.array([np.cos(a + phi), np.sin(a + phi)])
         t = np.linspace(0, 1, 201)[:, None]
         assert np.hypot(*(p1 + t * (p2 - p1)).T).min() >= r - 1e-12
+
+
+def _rows_step_by_step(alg, z_ref, schedule, scheduled_xy):
+    """The activation rules and rows of eq. (8) written one step at a time (scheduling's notes)."""
+    problem, mpc, N = alg.problem, alg.problem.mpc, alg.horizon
+    n_obs = len(problem.obstacles)
+    a, b, c = np.zeros((n_obs, N)), np.zeros((n_obs, N)), -np.ones((n_obs, N))
+    active = np.zeros((n_obs, N), dtype=bool)
+    speed = np.append(schedule[1:, 0], schedule[-1, 0])
+    for j, (ob, side) in enumerate(zip(problem.obstacles, alg.sides, strict=True)):
+        rows = []
+        for i in range(1, N + 1):
+            L = speed[i - 1] * mpc.ts
+            margin = alg.margin + (chord_margin(ob.radius + alg.margin, L) if mpc.sampling_margin else 0.0)
+            on = math.hypot(z_ref[i, 0] - ob.x, z_ref[i, 1] - ob.y) < ob.radius + alg.margin
+            if scheduled_xy is not None:
+                on = on or math.hypot(scheduled_xy[i, 0] - ob.x, scheduled_xy[i, 1] - ob.y) <= (
+                    ob.radius + margin + alg.activation_band + L)
+            rows.append((i, margin, on))
+        direction = alg.blocked[j]
+        if direction is not None:
+            if any(on for _, _, on in rows):
+                for i, margin, _ in rows:
+                    a[j, i - 1], b[j, i - 1] = -direction
+                    c[j, i - 1] = -float(direction @ ob.center) + ob.radius + margin
+                    active[j, i - 1] = True
+            continue
+        for i, margin, on in rows:
+            if on:
+                hs = tangent_halfspace(ob, z_ref[i, 0], z_ref[i, 1], z_ref[i, 4], side, margin)
+                a[j, i - 1], b[j, i - 1], c[j, i - 1] = hs.a, hs.b, hs.c
+                active[j, i - 1] = True
+    return a, b, c, active
+
+
+@pytest.mark.parametrize("name", ["paper-obstacle", "tests/scenarios/two-obstacles.toml",
+                                  "tests/scenarios/blocked-road.toml"])
+@pytest.mark.parametrize("sampling_margin", [True, False])
+def test_obstacle_rows_equal_the_step_by_step_rules(name, sampling_margin):
+    """The vectorised rows of Algorithm1.obstacle_rows equal the rules applied one step at a time."""
+    sc = load_scenario(name)
+    problem = sc.control_problem(sc.mpc.with_(sampling_margin=sampling_margin))
+    alg = Algorithm1(problem)
+    rng = np.random.default_rng(7)
+    N, seen = problem.mpc.horizon, 0
+    for ob in problem.obstacles:
+        k_obs = int(np.argmin(np.hypot(problem.reference[:, 0] - ob.x, problem.reference[:, 1] - ob.y)))
+        for k in range(max(0, k_obs - 3 * N), k_obs + 2):
+            z_ref = problem.window(k)
+            schedule = np.column_stack([z_ref[:N, 2] + rng.normal(0, 1, N), z_ref[:N, 3], rng.normal(0, 0.1, N),
+                                        z_ref[:N, 4]])
+            schedule[:, 0] = np.maximum(schedule[:, 0], problem.mpc.vx_min)
+            plan_xy = z_ref[:, :2] + rng.normal(0, 1.5, (N + 1, 2))  # a plan that lags, leads or swerves
+            for xy in (None, plan_xy):
+                got = alg.obstacle_rows(z_ref, schedule, xy)
+                want = _rows_step_by_step(alg, z_ref, schedule, xy)
+                assert np.array_equal(got[3], want[3])
+                for g, w in zip(got[:3], want[:3], strict=True):
+                    np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * (1 + np.abs(w)).max())
+                seen += int(want[3].sum())
+    assert seen > 0  # the windows did reach the obstacles
 
 
 # ---------------------------------------------------------------------------- failures

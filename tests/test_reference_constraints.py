@@ -14,6 +14,7 @@ from mpcbook.constraints import (
     road_halfspaces,
     side_gaps,
     tangent_halfspace,
+    tangent_halfspaces,
 )
 from mpcbook.reference import horizon_window, kinematic_reference, paper_sine_road
 
@@ -103,6 +104,35 @@ def test_tangent_halfspace_excludes_the_disc_and_touches_it_once(cx, cy, r, psi,
     assert np.sum(vals > -1e-6 * R) <= 3  # one touch point (neighbouring samples of it at most)
     # the touch point is on the requested side of the road through the centre
     assert side * float(n @ (np.array(hs.touch) - ob.center)) > 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-50, 50, **finite), st.floats(-50, 50, **finite), st.floats(0.1, 5, **finite),
+       st.sampled_from([1, -1]), st.integers(1, 12), st.integers(0, 2**31 - 1))
+def test_tangent_halfspaces_equal_the_scalar_construction_row_by_row(cx, cy, r, side, n, seed):
+    """The horizon-at-once form used by the LPVMPC equals eq. (8) step by step, tilt cap included."""
+    rng = np.random.default_rng(seed)
+    ob = Obstacle(cx, cy, r)
+    X = cx + rng.uniform(-3 * r - 5, 3 * r + 5, n)  # points beside, before and past the disc
+    Y = cy + rng.uniform(-3 * r - 5, 3 * r + 5, n)
+    psi = rng.uniform(-np.pi, np.pi, n)
+    margin = rng.uniform(0, 1, n)
+    a, b, c = tangent_halfspaces(ob, X, Y, psi, side, margin)
+    for i in range(n):
+        hs = tangent_halfspace(ob, X[i], Y[i], psi[i], side, margin[i])
+        assert (a[i], b[i], c[i]) == pytest.approx((hs.a, hs.b, hs.c), rel=1e-12, abs=1e-12 * (1 + abs(hs.c)))
+    with pytest.raises(ValueError, match="side"):
+        tangent_halfspaces(ob, X, Y, psi, 0, margin)
+
+
+def test_horizon_window_slices_inside_the_road_and_holds_the_last_row_past_it():
+    ref = np.arange(60.0).reshape(10, 6)
+    for k in range(12):
+        w = horizon_window(ref, k, 3)
+        assert w.shape == (4, 6)
+        assert np.array_equal(w, ref[np.minimum(np.arange(k, k + 4), 9)])
+        w[:] = -1.0  # a copy: writing into the window leaves the reference alone
+    assert np.array_equal(ref, np.arange(60.0).reshape(10, 6))
 
 
 def test_free_side_is_the_wider_gap_either_way():

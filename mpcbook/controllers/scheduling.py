@@ -67,7 +67,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constraints import free_side, side_gaps, tangent_halfspace
+from ..constraints import free_side, side_gaps, tangent_halfspaces
 from ..lpv import discrete_matrices
 from .base import ControlProblem, ControlStep
 
@@ -82,12 +82,15 @@ __all__ = [
     "fallback_input",
     "clip_input",
     "chord_margin",
+    "chord_margins",
     "centred",
     "DEFAULT_ACTIVATION_BAND",
     "DEFAULT_SCHEDULE_RELAXATION",
     "SolveResult",
     "RecedingHorizonQP",
 ]
+
+_EYE6 = np.eye(6)
 
 #: Fixed part of the activation band of rule 2 above, m.
 DEFAULT_ACTIVATION_BAND = 1.0
@@ -204,7 +207,7 @@ def shifted_plan(states: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np
     states, inputs : numpy.ndarray, shapes (N + 1, 6) and (N, 2)
         ``z_{i+1|k}`` and ``u_{i+1|k}`` with the last row repeated.
     """
-    return (np.vstack([states[1:], states[-1:]]), np.vstack([inputs[1:], inputs[-1:]]))
+    return (np.concatenate((states[1:], states[-1:])), np.concatenate((inputs[1:], inputs[-1:])))
 
 
 def schedule_from_plan(states: np.ndarray, inputs: np.ndarray, vx_min: float) -> np.ndarray:
@@ -224,8 +227,11 @@ def schedule_from_plan(states: np.ndarray, inputs: np.ndarray, vx_min: float) ->
     numpy.ndarray, shape (N, 4)
     """
     N = inputs.shape[0]
-    p = np.column_stack([states[:N, 2], states[:N, 3], inputs[:, 0], states[:N, 4]])
-    p[:, 0] = np.maximum(p[:, 0], vx_min)
+    p = np.empty((N, 4))
+    p[:, :2] = states[:N, 2:4]  # vx, vy
+    p[:, 2] = inputs[:, 0]  # delta
+    p[:, 3] = states[:N, 4]  # psi
+    np.maximum(p[:, 0], vx_min, out=p[:, 0])
     return p
 
 
@@ -266,8 +272,9 @@ def euler_matrices(schedule: np.ndarray, ts: float, vehicle) -> tuple[np.ndarray
     A : numpy.ndarray, shape (N, 6, 6)
     B : numpy.ndarray, shape (N, 6, 2)
     """
-    vx, vy, delta, psi = (np.asarray(schedule, dtype=float)[:, j] for j in range(4))
-    if not np.all(np.isfinite(vx) & (vx != 0.0)):
+    schedule = np.asarray(schedule, dtype=float)
+    vx, vy, delta, psi = schedule.T
+    if not all(math.isfinite(v) and v != 0.0 for v in vx.tolist()):  # (a loop: cheaper than a reduction at N = 8)
         raise ValueError("scheduled speed vx must be finite and non-zero")
     P = vehicle
     c, s, cd = np.cos(psi), np.sin(psi), np.cos(delta)
@@ -286,7 +293,10 @@ def euler_matrices(schedule: np.ndarray, ts: float, vehicle) -> tuple[np.ndarray
     B_c[:, 2, 1] = 1.0
     B_c[:, 3, 0] = bf * cd
     B_c[:, 5, 0] = gf
-    return np.eye(6) + ts * A_c, ts * B_c
+    A_c *= ts  # A = I + ts A_c, B = ts B_c (eq. 13), in place
+    A_c += _EYE6
+    B_c *= ts
+    return A_c, B_c
 
 
 def fallback_input(planned: np.ndarray | None, u_prev: np.ndarray, problem: ControlProblem) -> np.ndarray:
@@ -333,6 +343,11 @@ def chord_margin(radius: float, step_length: float) -> float:
     the chord cannot enter the disc of radius ``r``. Returns ``r' - r`` (m).
     """
     return math.sqrt(radius**2 + 0.25 * step_length**2) - radius
+
+
+def chord_margins(radius: float, step_lengths: np.ndarray) -> np.ndarray:
+    """:func:`chord_margin` for an array of step lengths (m)."""
+    return np.sqrt(radius**2 + 0.25 * np.asarray(step_lengths, dtype=float) ** 2) - radius
 
 
 class Algorithm1:
@@ -426,7 +441,7 @@ class Algorithm1:
             schedule = schedule_from_plan(self.plan_states, self.plan_inputs, mpc.vx_min)
             w = self.schedule_relaxation
             if w > 0.0 and self.used_schedule is not None:
-                previous = np.vstack([self.used_schedule[1:], self.used_schedule[-1:]])
+                previous = np.concatenate((self.used_schedule[1:], self.used_schedule[-1:]))
                 schedule = w * previous + (1.0 - w) * schedule
             scheduled_xy = self.plan_states[:, :2]
         self.used_schedule = schedule
@@ -435,49 +450,72 @@ class Algorithm1:
 
         # road band of eq. (6) for i = 1..N: c_2 <= n_i . (X_i, Y_i) <= c_1
         # (the rows of constraints.road_halfspaces, for all steps at once)
-        psi_r = z_ref[1:, 4]
-        normal = np.column_stack([-np.sin(psi_r), np.cos(psi_r)])  # left normal
-        nr = np.sum(normal * z_ref[1:, :2], axis=1)
+        sin_r, cos_r = np.sin(z_ref[1:, 4]), np.cos(z_ref[1:, 4])
+        normal = np.stack((-sin_r, cos_r), axis=1)  # left normal (a, b)
+        nr = cos_r * z_ref[1:, 1] - sin_r * z_ref[1:, 0]
         upper = nr + problem.width_left
         lower = nr - problem.width_right
 
         # tangent half-spaces of eq. (8), i = 1..N
+        a, b, c, active = self.obstacle_rows(z_ref, schedule, scheduled_xy)
+        return QPData(z0=z, A=A, B=B, z_ref=z_ref, u_prev=u_prev, road_normal=normal, road_upper=upper,
+                      road_lower=lower, obs_a=a, obs_b=b, obs_c=c, obs_active=active, schedule=schedule)
+
+    def obstacle_rows(self, z_ref: np.ndarray, schedule: np.ndarray,
+                      scheduled_xy: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The rows ``a X_i + b Y_i >= c`` of eq. (8) for every obstacle and step ``i = 1..N``.
+
+        Activation rules 1 and 2 and the blocked-road rear tangent of the module notes,
+        written for all steps of one obstacle at once.
+
+        Parameters
+        ----------
+        z_ref : numpy.ndarray, shape (N + 1, 6)
+            Reference window.
+        schedule : numpy.ndarray, shape (N, 4)
+            The schedule ``p_{i|k}`` (its speeds size the chord part of the band).
+        scheduled_xy : numpy.ndarray or None, shape (N + 1, 2)
+            Positions of the shifted previous plan (``None`` at ``k = 0``: rule 1 only).
+
+        Returns
+        -------
+        a, b, c : numpy.ndarray, shape (n_obs, N)
+            Inactive rows are ``0 X + 0 Y >= -1``.
+        active : numpy.ndarray of bool, shape (n_obs, N)
+        """
+        problem, mpc, N = self.problem, self.problem.mpc, self.horizon
         n_obs = len(problem.obstacles)
         a = np.zeros((n_obs, N))
         b = np.zeros((n_obs, N))
-        c = -np.ones((n_obs, N))
+        c = np.full((n_obs, N), -1.0)
         active = np.zeros((n_obs, N), dtype=bool)
-        # scheduled speed of step i (for the chord part of the band); schedule row i-1 -> step i
-        speed = np.append(schedule[1:, 0], schedule[-1, 0])
+        if not n_obs:
+            return a, b, c, active
+        # scheduled speed of step i (schedule row i-1 -> step i) and one sample of travel
+        step_length = np.append(schedule[1:, 0], schedule[-1, 0]) * mpc.ts
+        X_ref, Y_ref, psi_ref = z_ref[1:, 0], z_ref[1:, 1], z_ref[1:, 4]
         for j, (ob, side) in enumerate(zip(problem.obstacles, self.sides, strict=True)):
-            rows = []
-            for i in range(1, N + 1):
-                step_length = speed[i - 1] * mpc.ts
-                margin = self.margin + (chord_margin(ob.radius + self.margin, step_length)
-                                        if mpc.sampling_margin else 0.0)
-                r = ob.radius + margin
-                # rule 1 (the paper) uses the disc as the scenario gives it: radius + safety margin
-                ref_inside = math.hypot(z_ref[i, 0] - ob.x, z_ref[i, 1] - ob.y) < ob.radius + self.margin
-                near = False
-                if scheduled_xy is not None:
-                    band = self.activation_band + step_length
-                    near = math.hypot(scheduled_xy[i, 0] - ob.x, scheduled_xy[i, 1] - ob.y) <= r + band
-                rows.append((i, margin, ref_inside or near))
-            direction = self.blocked[j]
-            if direction is not None:  # blocked road: the rear tangent on every step, or none
-                if any(on for _, _, on in rows):
-                    for i, margin, _ in rows:
-                        a[j, i - 1], b[j, i - 1] = -direction
-                        c[j, i - 1] = -float(direction @ ob.center) + ob.radius + margin
-                        active[j, i - 1] = True
+            disc = ob.radius + self.margin  # the disc as the scenario gives it
+            margin = self.margin + (chord_margins(disc, step_length) if mpc.sampling_margin else 0.0)
+            # rule 1 (the paper): the reference point lies inside the disc
+            on = np.hypot(X_ref - ob.x, Y_ref - ob.y) < disc
+            if scheduled_xy is not None:  # rule 2: the scheduled position is within the band
+                band = self.activation_band + step_length
+                on |= np.hypot(scheduled_xy[1:, 0] - ob.x, scheduled_xy[1:, 1] - ob.y) <= ob.radius + margin + band
+            if not on.any():
                 continue
-            for i, margin, on in rows:
-                if on:
-                    hs = tangent_halfspace(ob, z_ref[i, 0], z_ref[i, 1], z_ref[i, 4], side, margin)
-                    a[j, i - 1], b[j, i - 1], c[j, i - 1] = hs.a, hs.b, hs.c
-                    active[j, i - 1] = True
-        return QPData(z0=z, A=A, B=B, z_ref=z_ref, u_prev=u_prev, road_normal=normal, road_upper=upper,
-                      road_lower=lower, obs_a=a, obs_b=b, obs_c=c, obs_active=active, schedule=schedule)
+            direction = self.blocked[j]
+            if direction is not None:  # blocked road: the rear tangent on every step
+                a[j], b[j] = -direction
+                c[j] = -float(direction @ ob.center) + ob.radius + margin
+                active[j] = True
+                continue
+            a_j, b_j, c_j = tangent_halfspaces(ob, X_ref, Y_ref, psi_ref, side, margin)
+            a[j] = np.where(on, a_j, 0.0)
+            b[j] = np.where(on, b_j, 0.0)
+            c[j] = np.where(on, c_j, -1.0)
+            active[j] = on
+        return a, b, c, active
 
     def reference_data(self, data: QPData) -> QPData:
         """``data`` with the schedule taken from the reference instead of the previous plan.

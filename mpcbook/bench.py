@@ -21,7 +21,10 @@ Paths:
 A horizon sweep ``N in {8, 16, 32, 64}`` runs the readable and fast LPVMPC and the NMPC on
 the first :data:`SWEEP_STEPS` samples of ``paper-obstacle`` (the overtaking included).
 Absolute times are noisy on a shared machine; ratios of medians from one run are the
-figures to quote. Tests check the JSON schema, never the times.
+figures to quote. Beside each whole step the table gives the solver's own median time
+(``solver_median_s``: OSQP's ``info.run_time``, which includes its ``update`` and the
+refactorisation it triggers; CVXPY's ``solve_time``; the CasADi call into IPOPT), so the
+part of a step spent in Python is visible. Tests check the JSON schema, never the times.
 """
 
 from __future__ import annotations
@@ -124,6 +127,7 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
     times: dict = {s: {p: [] for p in paths} for s in scenarios}
     firsts: dict = {s: {p: [] for p in paths} for s in scenarios}
     setups: dict = {s: {p: [] for p in paths} for s in scenarios}
+    solver: dict = {s: {p: [] for p in paths} for s in scenarios}
     extra: dict = {s: {} for s in scenarios}
     missing: dict = {}
     for rep in range(repeat):
@@ -148,6 +152,8 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
                 t = res.solve_time_s
                 firsts[scen][name].append(t[0])
                 times[scen][name].extend(t[1:])
+                solver[scen][name].extend(float(i["solver_time_s"]) for i in res.infos[1:]
+                                          if i.get("solver_time_s") is not None)
                 s = res.summary
                 extra[scen][name] = {"failures": s["failures"], "collision": s["collision"],
                                      "min_clearance_m": s["min_clearance_m"],
@@ -162,6 +168,8 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
                 continue
             st = _stats([float(np.median(firsts[scen][name]))] + times[scen][name])
             st["setup_s"] = float(np.median(setups[scen][name]))
+            # the solver's own time per step (OSQP's run_time, CVXPY's solve_time, the IPOPT call)
+            st["solver_median_s"] = float(np.median(solver[scen][name])) if solver[scen][name] else None
             st.update(extra[scen][name])
             st["steps_per_run"] = len(times[scen][name]) // repeat + 1
             results[scen][name] = st
@@ -180,14 +188,17 @@ def _table(results: dict, missing: dict) -> str:
     for scen, rows in results.items():
         out.append(f"\n{scen}: per-step time after the first (ms), ratio of medians to {FLOOR}")
         out.append(f"  {'path':<24}{'median':>9}{'mean':>9}{'min':>9}{'max':>9}{'first':>9}{'setup':>9}{'ratio':>8}"
-                   "  failures")
+                   f"{'solver':>9}  failures")
         for name, st in rows.items():
             ratio = "-" if st.get("ratio_to_floor") is None else f"{st['ratio_to_floor']:.2f}x"
+            own = "-" if st.get("solver_median_s") is None else f"{1e3 * st['solver_median_s']:.3f}"
             out.append(f"  {name:<24}{1e3 * st['median_s']:9.3f}{1e3 * st['mean_s']:9.3f}{1e3 * st['min_s']:9.3f}"
                        f"{1e3 * st['max_s']:9.3f}{1e3 * st['first_step_s']:9.1f}{1e3 * st['setup_s']:9.1f}{ratio:>8}"
-                       f"  {st['failures']}")
+                       f"{own:>9}  {st['failures']}")
     for name, why in missing.items():
         out.append(f"  {name:<24} missing: {why}")
+    out.append("  solver: median of the solver's own time per step (OSQP's run_time: update, iterations and"
+               " polish; CVXPY's solve_time; the IPOPT call); the rest of a step is Python")
     return "\n".join(out)
 
 

@@ -81,6 +81,8 @@ def test_bench_json_schema(tmp_path):
             assert 0 < st["min_s"] <= st["median_s"] <= st["max_s"]
             if d["floor"] in rows:
                 assert st["ratio_to_floor"] == pytest.approx(st["median_s"] / rows[d["floor"]]["median_s"])
+            if name not in OPTIONAL_PATHS:  # our paths report the solver's own time, a part of each step
+                assert 0 < st["solver_median_s"] <= st["median_s"], name
     for why in d["missing"].values():
         assert isinstance(why, str) and why
-    assert "ratio" in proc.stdout and "horizon sweep" in proc.stdout
+    assert "ratio" in proc.stdout and "horizon sweep" in proc.stdout and "solver" in proc.stdout

@@ -265,7 +265,10 @@ class LPVMPC(RecedingHorizonQP):
         Positions are relative to the measured one (:func:`.scheduling.centred`).
         """
         _, d, box = centred(data, self.problem.position_bounds)
-        values = {"z_k": d.z0, "A": np.concatenate(d.A, axis=1), "B": np.concatenate(d.B, axis=1),
+        N = len(d.A)
+        # [A(p_0) ... A(p_{N-1})] side by side: (N, 6, 6) -> (6, 6N); the same for B
+        values = {"z_k": d.z0, "A": d.A.transpose(1, 0, 2).reshape(6, 6 * N),
+                  "B": d.B.transpose(1, 0, 2).reshape(6, 2 * N),
                   "z_ref": d.z_ref.T, "u_prev": d.u_prev,
                   "road": np.vstack([d.road_normal.T, d.road_upper, d.road_lower]),
                   "position_box": np.where(np.isfinite(box), box, 0.0)}  # infinite entries are unused
@@ -314,7 +317,8 @@ class LPVMPC(RecedingHorizonQP):
             return SolveResult("solver_error", None, None, {"solver_status": "SolverError", "error": str(exc)})
         status = cvxpy_status(prob.status)
         info = {"solver_status": _solver_text(prob), "cvxpy_status": prob.status,
-                "iterations": prob.solver_stats.num_iters, "cold_restart": cold}
+                "iterations": prob.solver_stats.num_iters, "cold_restart": cold,
+                "solver_time_s": _solver_time(prob)}
         if status not in ("optimal", "optimal_inaccurate") or self.z.value is None:
             return SolveResult(status, None, None, info)
         info["objective"] = float(prob.value) + self.objective_offset(data)
@@ -332,9 +336,15 @@ class LPVMPC(RecedingHorizonQP):
         """The constant ``sum z_ref' W z_ref`` (centred) the lean form leaves out of (14a) (0 for literal)."""
         if self.formulation != "lean":
             return 0.0
-        z_ref = data.z_ref.copy()
-        z_ref[:, :2] -= data.z0[:2]
-        return float(np.sum(self._W * z_ref.T ** 2))
+        z_ref = data.z_ref.T.copy()
+        z_ref[:2] -= data.z0[:2, None]
+        return float(np.vdot(self._W, z_ref * z_ref))
+
+
+def _solver_time(prob: cp.Problem) -> float | None:
+    """The solver's own time for the last solve, s (CVXPY's ``solver_stats.solve_time``)."""
+    t = prob.solver_stats.solve_time
+    return None if t is None else float(t)
 
 
 def _solver_text(prob: cp.Problem) -> str:

@@ -77,10 +77,15 @@ class LPVMPCFast(LPVMPC):
         self.n_eq = prog.cone_dims.zero
         self.theta = np.zeros(prog.total_param_size + 1)
         names = {par.id: name for name, par in self.params.items()}
-        self._slots = []  # (parameter name, first column, size)
+        self._slots = []  # (parameter name, its block of theta as an array of the parameter's shape)
         for pid, col in prog.param_id_to_col.items():
             if pid in prog.id_to_param:
-                self._slots.append((names[pid], col, prog.id_to_param[pid].size))
+                par = prog.id_to_param[pid]
+                # CVXPY stacks each parameter column-major; a Fortran-order reshape of the
+                # slice is a view, so assigning a value writes straight into theta
+                block = self.theta[col:col + par.size].reshape(par.shape, order="F")
+                assert np.shares_memory(block, self.theta)
+                self._slots.append((names[pid], block))
             else:  # CVXPY's constant column
                 self.theta[col] = 1.0
         # constraints: T_A theta = nonzeros of [A_qp b] in CSC order on a fixed pattern
@@ -101,10 +106,9 @@ class LPVMPCFast(LPVMPC):
     def parameter_vector(self, data: QPData) -> np.ndarray:
         """``theta``: the readable path's parameter values stacked in CVXPY's column order."""
         values = self.parameter_values(data)
-        theta = self.theta
-        for name, col, size in self._slots:
-            theta[col:col + size] = np.ravel(values[name], order="F")
-        return theta
+        for name, block in self._slots:
+            block[...] = values[name]
+        return self.theta
 
     def _variable(self, x: np.ndarray, var: cp.Variable) -> np.ndarray:
         col = self.columns[var.id]
@@ -143,7 +147,8 @@ class LPVMPCFast(LPVMPC):
             res = self._osqp.solve(raise_error=False)
             cold = True
         status = osqp_status(res.info.status_val)
-        info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter), "cold_restart": cold}
+        info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter), "cold_restart": cold,
+                "solver_time_s": float(res.info.run_time)}
         if status not in ("optimal", "optimal_inaccurate") or res.x is None or not np.all(np.isfinite(res.x)):
             return SolveResult(status if status != "optimal" else "solver_error", None, None, info)
         x = np.asarray(res.x)

@@ -108,6 +108,7 @@ is clipped to the bounds and the rate limits around ``u_prev``.
 from __future__ import annotations
 
 import math
+import time
 
 import casadi as ca
 import numpy as np
@@ -554,7 +555,10 @@ class NMPC:
         """Call IPOPT; fill ``info``; return ``(status, x, lam_g)`` (``x`` None after an exception)."""
         x = lam = None
         try:
-            x, lam, f, g, lbg, ubg = (np.asarray(v, dtype=float).ravel() for v in solve(*params, x0, lam0))
+            t0 = time.perf_counter()
+            out = solve(*params, x0, lam0)
+            info["solver_time_s"] = time.perf_counter() - t0  # the CasADi call: IPOPT and its callbacks
+            x, lam, f, g, lbg, ubg = (np.asarray(v, dtype=float).ravel() for v in out)
             stats = solve.stats()
             violation = float(np.max(np.concatenate([lbg - g, g - ubg, [0.0]])))
             return_status = str(stats.get("return_status", "unknown"))

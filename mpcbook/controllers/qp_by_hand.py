@@ -298,7 +298,8 @@ class QPByHand(RecedingHorizonQP):
 def result_from_osqp(res, qp: HandQP, data: QPData) -> SolveResult:
     """A :class:`SolveResult` from an OSQP result on the stacked variable of :class:`HandQP`."""
     status = osqp_status(res.info.status_val)
-    info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter)}
+    info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter),
+            "solver_time_s": float(res.info.run_time)}
     if status not in ("optimal", "optimal_inaccurate") or res.x is None or not np.all(np.isfinite(res.x)):
         return SolveResult(status if status != "optimal" else "solver_error", None, None, info)
     z, u, s = qp.split(np.asarray(res.x))

@@ -238,6 +238,19 @@ def _reading(results: dict, ratios: dict) -> list[str]:
                        f"path, against the NMPC's whole step: {overhead}); the fast path drives the same CVXPY "
                        "problem's data into OSQP directly (`mpcbook bench` compares it with a hand-built QP, the "
                        "floor).")
+        split = []
+        for s in ratios:
+            run = results.get((s, FAST))
+            own = [t for t in (run or {}).get("solver_own_time_s", [])[1:] if t is not None]
+            if own:
+                step, solver = np.median(run["solve_time_s"][1:]), np.median(own)
+                split.append(f"{1e3 * step:.2f} ms per step, of which OSQP's own time (its update, iterations and "
+                             f"polish) {1e3 * solver:.2f} ms and Python {1e3 * (step - solver):.2f} ms ({s}, medians)")
+        if split:
+            out.append("- Where the fast path's time goes: " + "; ".join(split) + ". For scale, acados (SQP-RTI, "
+                       "generated C code) is quoted at 0.15-0.2 ms per whole step on this problem (not measured "
+                       "here): OSQP alone, at the 1e-6 tolerance with polishing that keeps the fast path equal to "
+                       "the readable one, costs more than that.")
     for scen in SCENARIOS:
         for c in RUNS:
             if (scen, c) not in results:

@@ -97,6 +97,9 @@ class SimulationResult:
             "settings": self.settings,
             "plans": [np.asarray(p).tolist() for p in self.plans],
         }
+        own = [i.get("solver_time_s") for i in self.infos]
+        if any(t is not None for t in own):  # the solver's own share of each solve_time_s
+            out["solver_own_time_s"] = [None if t is None else float(t) for t in own]
         if self.terminated:
             out["terminated"] = self.terminated
         return _finite_json(out)

@@ -40,6 +40,9 @@ def test_reproduce_writes_every_figure_and_run(reproduced):
             d = json.loads((reproduced / f"{scen}-{ctrl}" / "result.json").read_text())
             assert d["scenario"] == scen and d["controller"] == ctrl
             assert len(d["states"]) == d["summary"]["steps"] + 1
+            # the solver's own time is a part of every whole-step time
+            own, whole = np.asarray(d["solver_own_time_s"], float), np.asarray(d["solve_time_s"])
+            assert own.shape == whole.shape and np.all((own > 0) & (own <= whole))
 
 
 @pytest.mark.slow
@@ -59,6 +62,14 @@ def test_report_tables_carry_our_numbers_and_the_papers(reproduced):
                 assert rows[row][col] == pytest.approx(expected, abs=0.006)
                 assert rows[row][col + 1] == pytest.approx(1e3 * PAPER_TIMES[scen][ctrl][idx])
     assert "Machine:" in text and "Reading the differences" in text
+    split = re.findall(r"([\d.]+) ms per step, of which OSQP's own time \(its update, iterations and polish\) "
+                       r"([\d.]+) ms and Python ([\d.]+) ms \((paper-rt|paper-obstacle), medians\)", text)
+    assert {m[3] for m in split} == {"paper-rt", "paper-obstacle"}
+    for step, solver, python, scen in split:
+        d = json.loads((reproduced / f"{scen}-lpvmpc-fast" / "result.json").read_text())
+        assert float(step) == pytest.approx(1e3 * np.median(d["solve_time_s"][1:]), abs=0.006)
+        assert float(solver) == pytest.approx(1e3 * np.median(d["solver_own_time_s"][1:]), abs=0.006)
+        assert float(python) == pytest.approx(float(step) - float(solver), abs=0.011)
 
 
 @pytest.mark.slow

@@ -307,7 +307,9 @@ class LPVMPC(RecedingHorizonQP):
                 # "Solution may be inaccurate": the step records it as optimal_inaccurate instead
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 prob.solve(**options)
+                stalled_time = 0.0
                 if self.solver == "osqp" and cvxpy_status(prob.status) == "solver_error":
+                    stalled_time = _solver_time(prob) or 0.0
                     # OSQP carries its step size rho and iterate from the previous sample; after a
                     # large change of the data that start can stall at the iteration cap, while a
                     # fresh setup (about a millisecond) converges: retry once cold
@@ -318,7 +320,7 @@ class LPVMPC(RecedingHorizonQP):
         status = cvxpy_status(prob.status)
         info = {"solver_status": _solver_text(prob), "cvxpy_status": prob.status,
                 "iterations": prob.solver_stats.num_iters, "cold_restart": cold,
-                "solver_time_s": _solver_time(prob)}
+                "solver_time_s": stalled_time + (_solver_time(prob) or 0.0)}
         if status not in ("optimal", "optimal_inaccurate") or self.z.value is None:
             return SolveResult(status, None, None, info)
         info["objective"] = float(prob.value) + self.objective_offset(data)

@@ -142,13 +142,15 @@ class LPVMPCFast(LPVMPC):
         else:
             self._osqp.update(q=q, l=lower, u=upper, Ax=Ax)
         res = self._osqp.solve(raise_error=False)
+        stalled_time = 0.0
         if not cold and osqp_status(res.info.status_val) == "solver_error":  # stalled warm start: once cold
+            stalled_time = float(res.info.run_time)
             self._setup(theta, Ax, q, lower, upper)
             res = self._osqp.solve(raise_error=False)
             cold = True
         status = osqp_status(res.info.status_val)
         info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter), "cold_restart": cold,
-                "solver_time_s": float(res.info.run_time)}
+                "solver_time_s": stalled_time + float(res.info.run_time)}
         if status not in ("optimal", "optimal_inaccurate") or res.x is None or not np.all(np.isfinite(res.x)):
             return SolveResult(status if status != "optimal" else "solver_error", None, None, info)
         x = np.asarray(res.x)

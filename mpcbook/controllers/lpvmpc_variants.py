@@ -303,6 +303,7 @@ class VariantMixin:
         states, inputs = self._first_schedule(data)
         best: SolveResult | None = None
         change, converged, iterations, total_qp_iterations = math.inf, False, 0, 0
+        solver_time = 0.0  # the solver's own time, summed over the scheduling iterations
         history: list[float] = []
         for it in range(1, mpc.scheduling_iterations + 1):
             step_data = self._models(data, states, inputs)
@@ -317,6 +318,7 @@ class VariantMixin:
                 result = SolveResult("solver_error", None, None, {"error": str(exc)})
             iterations = it
             total_qp_iterations += int(result.info.get("iterations") or 0)
+            solver_time += float(result.info.get("solver_time_s") or 0.0)
             if result.status not in SOLVED or result.states is None:
                 if best is None:
                     best = result
@@ -340,7 +342,7 @@ class VariantMixin:
         info = dict(best.info)
         info.update(scheduling_iterations=iterations, scheduling_converged=converged,
                     scheduling_change=float(change), scheduling_history=history,
-                    qp_iterations_total=total_qp_iterations,
+                    qp_iterations_total=total_qp_iterations, solver_time_s=solver_time,
                     embedding=mpc.embedding)
         if mpc.trust_region > 0.0 and best.status in SOLVED and best.states is not None:
             info["trust_region_violation"] = self.trust_region_violation(best.states, best.inputs)

@@ -280,12 +280,15 @@ class QPByHand(RecedingHorizonQP):
         else:
             self._osqp.update(q=q, l=l, u=u, Ax=Ax)
         res = self._osqp.solve(raise_error=False)
+        stalled_time = 0.0
         if not cold and osqp_status(res.info.status_val) == "solver_error":  # stalled warm start: once cold
+            stalled_time = float(res.info.run_time)
             self._setup(Ax, q, l, u)
             res = self._osqp.solve(raise_error=False)
             cold = True
         out = result_from_osqp(res, self.qp, data)
         out.info["cold_restart"] = cold
+        out.info["solver_time_s"] += stalled_time
         return out
 
     def _setup(self, Ax, q, l, u) -> None:

@@ -677,23 +677,31 @@ class RecedingHorizonQP:
             return self._fallback("fallback", {"error": str(exc)}, z, u_prev)
         self.last_data = data
         backup = None
+        solver_time = 0.0  # the solver's own time over every solve of this step
+
+        def timed(result: SolveResult) -> SolveResult:
+            nonlocal solver_time
+            solver_time += float(result.info.get("solver_time_s") or 0.0)
+            return result
+
         try:
-            result = self.solve_qp(data)
+            result = timed(self.solve_qp(data))
             recovered = False
             if result.status == "solver_error" and self.solver != "clarabel":
-                retry = self.backup_solver().solve_qp(data)
+                retry = timed(self.backup_solver().solve_qp(data))
                 if retry.status in SOLVED:
                     result, backup = retry, "clarabel"
             if result.status == "infeasible" and self.reference_retry:
                 data = self.algorithm.reference_data(data)
-                retry = self.solve_qp(data)
+                retry = timed(self.solve_qp(data))
                 if retry.status in SOLVED:
                     result, recovered = retry, True
                     self.last_data = data
                     self.algorithm.used_schedule = data.schedule
         except Exception as exc:  # noqa: BLE001
-            return self._fallback("solver_error", {"error": str(exc)}, z, u_prev)
+            return self._fallback("solver_error", {"error": str(exc), "solver_time_s": solver_time}, z, u_prev)
         info = dict(result.info)
+        info["solver_time_s"] = solver_time
         info["recovered"] = recovered
         info["backup_solver"] = backup
         info["active_obstacle_rows"] = int(data.obs_active.sum())

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from .base import ControlProblem
 from .lpvmpc import LPVMPC
-from .qp_by_hand import osqp_settings, osqp_status
+from .qp_by_hand import osqp_settings, osqp_status, solve_persistent
 from .scheduling import QPData, SolveResult
 
 __all__ = ["LPVMPCFast", "FastLPVMPC"]
@@ -115,15 +115,16 @@ class LPVMPCFast(LPVMPC):
         return x[col:col + var.size].reshape(var.shape, order="F")
 
     def _setup(self, theta: np.ndarray, Ax: np.ndarray, q: np.ndarray, lower: np.ndarray,
-               upper: np.ndarray) -> None:
+               upper: np.ndarray) -> osqp.OSQP:
         """A fresh OSQP object on the current data (first sample, or a cold restart)."""
         pvals = self._prog.reduced_P.reduced_mat @ theta
         p_idx, p_ptr, p_shape = self._prog.reduced_P.problem_data_index
         P = sp.triu(sp.csc_matrix((pvals, p_idx, p_ptr), shape=p_shape), format="csc")
         A = self.A_pattern.copy()
         A.data = Ax
-        self._osqp = osqp.OSQP()
-        self._osqp.setup(P, q, A, lower, upper, **osqp_settings(self.problem))
+        solver = osqp.OSQP()
+        solver.setup(P, q, A, lower, upper, **osqp_settings(self.problem))
+        return solver
 
     def solve_qp(self, data: QPData) -> SolveResult:
         """Map the parameters to OSQP's data with CVXPY's tensors, update OSQP, solve."""
@@ -136,21 +137,11 @@ class LPVMPCFast(LPVMPC):
         lower = -b
         upper = np.full(self.m, np.inf)
         upper[: self.n_eq] = lower[: self.n_eq]
-        cold = self._osqp is None
-        if cold:
-            self._setup(theta, Ax, q, lower, upper)
-        else:
-            self._osqp.update(q=q, l=lower, u=upper, Ax=Ax)
-        res = self._osqp.solve(raise_error=False)
-        stalled_time = 0.0
-        if not cold and osqp_status(res.info.status_val) == "solver_error":  # stalled warm start: once cold
-            stalled_time = float(res.info.run_time)
-            self._setup(theta, Ax, q, lower, upper)
-            res = self._osqp.solve(raise_error=False)
-            cold = True
+        self._osqp, res, cold, solver_time = solve_persistent(
+            self._osqp, lambda: self._setup(theta, Ax, q, lower, upper), q, lower, upper, Ax)
         status = osqp_status(res.info.status_val)
         info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter), "cold_restart": cold,
-                "solver_time_s": stalled_time + float(res.info.run_time)}
+                "solver_time_s": solver_time}
         if status not in ("optimal", "optimal_inaccurate") or res.x is None or not np.all(np.isfinite(res.x)):
             return SolveResult(status if status != "optimal" else "solver_error", None, None, info)
         x = np.asarray(res.x)

@@ -36,6 +36,8 @@ polishing, at most 20000 iterations, one cold restart when a warm start hits the
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import osqp
 import scipy.sparse as sp
@@ -43,7 +45,7 @@ import scipy.sparse as sp
 from .base import ControlProblem
 from .scheduling import QPData, RecedingHorizonQP, SolveResult, centred
 
-__all__ = ["QPByHand", "HandQPMPC", "HandQP", "osqp_status", "OSQP_MAX_ITER"]
+__all__ = ["QPByHand", "HandQPMPC", "HandQP", "osqp_status", "solve_persistent", "OSQP_MAX_ITER"]
 
 #: OSQP's iteration cap, the same on every path.
 OSQP_MAX_ITER = 20_000
@@ -251,6 +253,39 @@ def osqp_settings(problem: ControlProblem) -> dict:
             "warm_starting": True, "verbose": False}
 
 
+def solve_persistent(solver: osqp.OSQP | None, setup: Callable[[], osqp.OSQP], q: np.ndarray, lower: np.ndarray,
+                     upper: np.ndarray, Ax: np.ndarray) -> tuple[osqp.OSQP, object, bool, float]:
+    """Update and warm-solve a persistent OSQP object; set one up when there is none.
+
+    A warm start that stalls (``solver_error``, e.g. the iteration cap after a large change
+    of the data) is retried once on a fresh setup.
+
+    Returns
+    -------
+    solver : osqp.OSQP
+        The object to keep for the next sample.
+    result
+        OSQP's result of the last solve.
+    cold : bool
+        Whether that solve ran on a fresh setup.
+    solver_time_s : float
+        OSQP's own ``run_time`` summed over both solves, s.
+    """
+    cold = solver is None
+    if cold:
+        solver = setup()
+    else:
+        solver.update(q=q, l=lower, u=upper, Ax=Ax)
+    res = solver.solve(raise_error=False)
+    solver_time = float(res.info.run_time)
+    if not cold and osqp_status(res.info.status_val) == "solver_error":  # stalled warm start: once cold
+        solver = setup()
+        res = solver.solve(raise_error=False)
+        solver_time += float(res.info.run_time)
+        cold = True
+    return solver, res, cold, solver_time
+
+
 class QPByHand(RecedingHorizonQP):
     """LPVMPC (Problem 2 + Algorithm 1) on the hand-assembled QP with a persistent ``osqp.OSQP``.
 
@@ -274,28 +309,19 @@ class QPByHand(RecedingHorizonQP):
     def solve_qp(self, data: QPData) -> SolveResult:
         """Fill the values, update (or set up, on the first call) OSQP and solve."""
         Ax, q, l, u = self.qp.fill(data)
-        cold = self._osqp is None
-        if cold:
-            self._setup(Ax, q, l, u)
-        else:
-            self._osqp.update(q=q, l=l, u=u, Ax=Ax)
-        res = self._osqp.solve(raise_error=False)
-        stalled_time = 0.0
-        if not cold and osqp_status(res.info.status_val) == "solver_error":  # stalled warm start: once cold
-            stalled_time = float(res.info.run_time)
-            self._setup(Ax, q, l, u)
-            res = self._osqp.solve(raise_error=False)
-            cold = True
+        self._osqp, res, cold, solver_time = solve_persistent(self._osqp, lambda: self._setup(Ax, q, l, u),
+                                                              q, l, u, Ax)
         out = result_from_osqp(res, self.qp, data)
         out.info["cold_restart"] = cold
-        out.info["solver_time_s"] += stalled_time
+        out.info["solver_time_s"] = solver_time
         return out
 
-    def _setup(self, Ax, q, l, u) -> None:
+    def _setup(self, Ax, q, l, u) -> osqp.OSQP:
         A = self.qp.A_pattern.copy()
         A.data = Ax
-        self._osqp = osqp.OSQP()
-        self._osqp.setup(self.qp.P, q, A, l, u, **osqp_settings(self.problem))
+        solver = osqp.OSQP()
+        solver.setup(self.qp.P, q, A, l, u, **osqp_settings(self.problem))
+        return solver
 
 
 def result_from_osqp(res, qp: HandQP, data: QPData) -> SolveResult:

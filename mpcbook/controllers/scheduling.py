@@ -82,7 +82,6 @@ __all__ = [
     "fallback_input",
     "clip_input",
     "chord_margin",
-    "chord_margins",
     "centred",
     "DEFAULT_ACTIVATION_BAND",
     "DEFAULT_SCHEDULE_RELAXATION",
@@ -335,19 +334,15 @@ def _road_direction(obstacle, reference: np.ndarray) -> np.ndarray:
     return np.array([math.cos(reference[i, 4]), math.sin(reference[i, 4])])
 
 
-def chord_margin(radius: float, step_length: float) -> float:
+def chord_margin(radius: float, step_length: float | np.ndarray) -> float | np.ndarray:
     """Radius increase that keeps a chord of length ``step_length`` between two samples out of the disc.
 
     Two samples at distance ``>= r'`` from the centre, ``L`` apart, span a chord whose
     points are at distance ``>= sqrt(r'^2 - L^2 / 4)``; with ``r' = sqrt(r^2 + L^2 / 4)``
-    the chord cannot enter the disc of radius ``r``. Returns ``r' - r`` (m).
+    the chord cannot enter the disc of radius ``r``. Returns ``r' - r`` (m), element-wise
+    for an array of step lengths.
     """
-    return math.sqrt(radius**2 + 0.25 * step_length**2) - radius
-
-
-def chord_margins(radius: float, step_lengths: np.ndarray) -> np.ndarray:
-    """:func:`chord_margin` for an array of step lengths (m)."""
-    return np.sqrt(radius**2 + 0.25 * np.asarray(step_lengths, dtype=float) ** 2) - radius
+    return np.sqrt(radius**2 + 0.25 * np.asarray(step_length, dtype=float) ** 2) - radius
 
 
 class Algorithm1:
@@ -496,7 +491,7 @@ class Algorithm1:
         X_ref, Y_ref, psi_ref = z_ref[1:, 0], z_ref[1:, 1], z_ref[1:, 4]
         for j, (ob, side) in enumerate(zip(problem.obstacles, self.sides, strict=True)):
             disc = ob.radius + self.margin  # the disc as the scenario gives it
-            margin = self.margin + (chord_margins(disc, step_length) if mpc.sampling_margin else 0.0)
+            margin = self.margin + (chord_margin(disc, step_length) if mpc.sampling_margin else 0.0)
             # rule 1 (the paper): the reference point lies inside the disc
             on = np.hypot(X_ref - ob.x, Y_ref - ob.y) < disc
             if scheduled_xy is not None:  # rule 2: the scheduled position is within the band

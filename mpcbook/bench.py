@@ -1,24 +1,25 @@
 """``mpcbook bench``: per-step solve times of every controller path, with same-run ratios.
 
 All paths run in one process, interleaved (repetition outermost), on both paper
-scenarios; each closed loop is timed per whole controller step (CONTRACT.md
-``solve_time_s``). Reported per path: median, mean, min and max over the steps after
-the first, the first step separately (it includes any lazy setup), the construction of
-the controller (``setup_s``, before the loop), and the ratio of medians against the
-hand-built OSQP floor of the same scenario and repetition set.
+scenarios with the scenario files' settings; each closed loop is timed per whole
+controller step (``solve_time_s`` of ``result.json``). Reported per path: median, mean,
+min and max over the steps after the first, the first step separately (it includes any
+lazy setup), the construction of the controller (``setup_s``, before the loop), and the
+speed-up of the reference path (:data:`REFERENCE`, the NMPC with IPOPT) over the path:
+the ratio of the reference's median to the path's, from the same run.
 
-Paths:
+Paths (every LPVMPC path is the one :class:`~mpcbook.controllers.lpvmpc.LPVMPC` with the
+scenario's settings; only the backend or the listed options differ):
 
-* ``lpvmpc-cvxpy-osqp``: the readable CVXPY problem of Problem 2 with OSQP;
+* ``lpvmpc-cvxpy-osqp``: the readable CVXPY problem of Problem 2 with OSQP (the default);
 * ``lpvmpc-cvxpy-clarabel``: the same with Clarabel;
-* ``lpvmpc-fast``: the fast path (the CVXPY problem's data, updated in place in OSQP);
-* ``lpvmpc-fast-secant-hard``: the same fast path with issue 9's secant embedding, path
-  margin and the hard tangent constraint (chapter 8);
-* ``lpvmpc-hand-osqp``: the same QP assembled by hand, OSQP's own API: the **floor**;
+* ``lpvmpc-osqp-sparse``: the same QP assembled by hand as sparse matrices, a persistent OSQP;
+* ``lpvmpc-secant-hard``: the sparse backend with the secant embedding, path margin and the hard
+  tangent constraint (chapter 8);
 * ``nmpc-ipopt``: Problem 1 with CasADi Opti and IPOPT;
 * ``nmpc-do-mpc``: do-mpc's NMPC on the same problem (benchmark-only extra).
 
-A horizon sweep ``N in {8, 16, 32, 64}`` runs the readable and fast LPVMPC and the NMPC on
+A horizon sweep ``N in {8, 16, 32, 64}`` runs the readable and sparse LPVMPC and the NMPC on
 the first :data:`SWEEP_STEPS` samples of ``paper-obstacle`` (the overtaking included).
 Absolute times are noisy on a shared machine; ratios of medians from one run are the
 figures to quote. Beside each whole step the table gives the solver's own median time
@@ -37,52 +38,29 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PATHS", "FLOOR", "run_bench", "bench_paths", "SWEEP_HORIZONS"]
+__all__ = ["PATHS", "REFERENCE", "run_bench", "bench_paths", "SWEEP_HORIZONS"]
 
-FLOOR = "lpvmpc-hand-osqp"
+REFERENCE = "nmpc-ipopt"
 #: Paths whose missing package only removes a row (the ``bench`` extra).
 OPTIONAL_PATHS = ("nmpc-do-mpc",)
 SWEEP_HORIZONS = (8, 16, 32, 64)
 SWEEP_STEPS = 100
-SWEEP_PATHS = ("lpvmpc-cvxpy-osqp", "lpvmpc-fast", "nmpc-ipopt")
-
-
-def _lpvmpc(solver: str):
-    def make(problem):
-        from .controllers.lpvmpc import LPVMPC
-
-        return LPVMPC(problem, solver=solver)
-    return make
-
-
-def _fast(problem):
-    from .controllers.lpvmpc_fast import LPVMPCFast
-
-    return LPVMPCFast(problem)
-
-
-def _hand(problem):
-    from .controllers.qp_by_hand import QPByHand
-
-    return QPByHand(problem)
-
-
-#: The variant of issue 9 that meets its must-show: secant embedding, path margin, hard tangent.
+SWEEP_PATHS = ("lpvmpc-cvxpy-osqp", "lpvmpc-osqp-sparse", "nmpc-ipopt")
+#: Chapter 8's recommended variant: secant embedding, path margin, hard tangent.
 SECANT_OPTIONS = {"embedding": "secant", "path_margin": True, "obstacle_constraint": "hard"}
 
 
-def _fast_secant(problem):
-    import dataclasses
+def _path(controller: str, solver: str | None = None, **changes) -> Callable:
+    """A factory ``problem -> controller`` through :func:`mpcbook.controllers.make_controller`."""
+    def make(problem):
+        import dataclasses
 
-    from .controllers.lpvmpc_variants import make_fast_variant
+        from .controllers import make_controller
 
-    return make_fast_variant(dataclasses.replace(problem, mpc=problem.mpc.with_(**SECANT_OPTIONS)))
-
-
-def _nmpc(problem):
-    from .controllers.nmpc import NMPC
-
-    return NMPC(problem)
+        if changes:
+            problem = dataclasses.replace(problem, mpc=problem.mpc.with_(**changes))
+        return make_controller(controller, problem, solver=solver)
+    return make
 
 
 def _dompc(problem):
@@ -93,12 +71,11 @@ def _dompc(problem):
 
 #: Path name -> factory ``problem -> controller``.
 PATHS: dict[str, Callable] = {
-    "lpvmpc-cvxpy-osqp": _lpvmpc("osqp"),
-    "lpvmpc-cvxpy-clarabel": _lpvmpc("clarabel"),
-    "lpvmpc-fast": _fast,
-    "lpvmpc-fast-secant-hard": _fast_secant,
-    FLOOR: _hand,
-    "nmpc-ipopt": _nmpc,
+    "lpvmpc-cvxpy-osqp": _path("lpvmpc", "osqp"),
+    "lpvmpc-cvxpy-clarabel": _path("lpvmpc", "clarabel"),
+    "lpvmpc-osqp-sparse": _path("lpvmpc", "osqp-sparse"),
+    "lpvmpc-secant-hard": _path("lpvmpc", "osqp-sparse", **SECANT_OPTIONS),
+    REFERENCE: _path("nmpc"),
     "nmpc-do-mpc": _dompc,
 }
 
@@ -177,23 +154,24 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
 
 
 def _ratios(results: dict) -> None:
+    """``speedup``: the reference path's median over each path's (same scenario, same run)."""
     for rows in results.values():
-        floor = rows.get(FLOOR)
+        ref = rows.get(REFERENCE)
         for st in rows.values():
-            st["ratio_to_floor"] = (st["median_s"] / floor["median_s"]) if floor else None
+            st["speedup"] = (ref["median_s"] / st["median_s"]) if ref else None
 
 
 def _table(results: dict, missing: dict) -> str:
     out = []
     for scen, rows in results.items():
-        out.append(f"\n{scen}: per-step time after the first (ms), ratio of medians to {FLOOR}")
-        out.append(f"  {'path':<24}{'median':>9}{'mean':>9}{'min':>9}{'max':>9}{'first':>9}{'setup':>9}{'ratio':>8}"
-                   f"{'solver':>9}  failures")
+        out.append(f"\n{scen}: per-step time after the first (ms); speed-up: median of {REFERENCE} over the path's")
+        out.append(f"  {'path':<24}{'median':>9}{'mean':>9}{'min':>9}{'max':>9}{'first':>9}{'setup':>9}"
+                   f"{'speed-up':>10}{'solver':>9}  failures")
         for name, st in rows.items():
-            ratio = "-" if st.get("ratio_to_floor") is None else f"{st['ratio_to_floor']:.2f}x"
+            ratio = "-" if st.get("speedup") is None else f"{st['speedup']:.1f}x"
             own = "-" if st.get("solver_median_s") is None else f"{1e3 * st['solver_median_s']:.3f}"
             out.append(f"  {name:<24}{1e3 * st['median_s']:9.3f}{1e3 * st['mean_s']:9.3f}{1e3 * st['min_s']:9.3f}"
-                       f"{1e3 * st['max_s']:9.3f}{1e3 * st['first_step_s']:9.1f}{1e3 * st['setup_s']:9.1f}{ratio:>8}"
+                       f"{1e3 * st['max_s']:9.3f}{1e3 * st['first_step_s']:9.1f}{1e3 * st['setup_s']:9.1f}{ratio:>10}"
                        f"{own:>9}  {st['failures']}")
     for name, why in missing.items():
         out.append(f"  {name:<24} missing: {why}")
@@ -224,7 +202,7 @@ def run_bench(json_path: Path | None = None, repeat: int = 3, quick: bool = Fals
         for name, st in res["paper-obstacle"].items():
             sweep.setdefault(name, {})[str(N)] = st
         missing.update(miss)
-    doc = {"machine": machine_info(), "repeat": repeat, "floor": FLOOR, "scenarios": results,
+    doc = {"machine": machine_info(), "repeat": repeat, "reference": REFERENCE, "scenarios": results,
            "horizon_sweep": sweep, "missing": missing, "wall_time_s": time.perf_counter() - t0}
     print(_table(results, missing))
     print(f"\nhorizon sweep on paper-obstacle, median ms per step / failed steps (first {SWEEP_STEPS} samples)")

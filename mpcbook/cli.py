@@ -1,4 +1,4 @@
-"""The ``mpcbook`` command line (CONTRACT.md): argument parsing and error messages only.
+"""The ``mpcbook`` command line: argument parsing and error messages only.
 
 Exit codes: 0 when a run completed (infeasible steps and collisions are results, in
 ``result.json``), 2 for a usage error or an invalid scenario (one line on stderr, no
@@ -35,7 +35,10 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of CONTRACT.md's command line."""
+    """The argument parser of the command line."""
+    from .controllers import CONTROLLERS
+    from .controllers.base import LPVMPC_SOLVERS
+
     parser = _Parser(prog="mpcbook", description="NMPC and LPVMPC for obstacle avoidance "
                      "(Nezami et al.): simulate, reproduce the paper, benchmark.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -46,9 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("simulate", help="run one scenario with one controller, write result.json")
     sim.add_argument("scenario", help="TOML file or built-in name (see `mpcbook scenarios`)")
-    sim.add_argument("--controller", required=True, choices=["lpvmpc", "nmpc"])
-    sim.add_argument("--solver", choices=["osqp", "clarabel"], default=None,
-                     help="QP solver of the LPVMPC (default osqp); the NMPC always uses IPOPT")
+    sim.add_argument("--controller", required=True, choices=list(CONTROLLERS))
+    sim.add_argument("--solver", choices=list(LPVMPC_SOLVERS), default=None,
+                     help="backend of the LPVMPC (default osqp: the readable CVXPY problem); the NMPC always uses "
+                          "IPOPT")
     sim.add_argument("--steps", type=_positive_int, default=None, help="number of samples")
     sim.add_argument("--out", default=None, help="output folder (default results/<scenario>-<controller>)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")

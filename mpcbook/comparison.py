@@ -1,11 +1,13 @@
-"""Comparing controllers and LPVMPC variants on one scenario (chapter 8, issue 9).
+"""Comparing controllers and LPVMPC variants on one scenario (chapter 8).
 
 * :func:`closed_loop_cost`: Problem 1's objective (eq. 11a) summed along a closed-loop
   trajectory, the one figure both controllers can be judged by;
 * :data:`VARIANTS`: named LPVMPC configurations (embedding, iterations, trust region);
 * :func:`run_variant` / :func:`compare`: closed loops on the accurate plant, one row of
   figures per controller, all from one process so time ratios are meaningful;
-* :func:`markdown_table`: the rows as the table of chapter 8.
+* :func:`markdown_table`: the rows as the table of chapter 8;
+* :func:`solve_problem1_with_rows`: the NLP that iterated scheduling with the LTV model is SQP
+  on, solved by IPOPT (to verify that claim).
 """
 
 from __future__ import annotations
@@ -18,7 +20,10 @@ import numpy as np
 from .params import MPCParams
 
 __all__ = ["closed_loop_cost", "Variant", "VARIANTS", "RECOMMENDED", "run_variant", "compare",
-           "markdown_table", "COLUMNS"]
+           "markdown_table", "COLUMNS", "solve_problem1_with_rows", "FAST_SOLVER"]
+
+#: The LPVMPC backend the comparison times (the same plan as the readable one, tested).
+FAST_SOLVER = "osqp-sparse"
 
 
 def closed_loop_cost(result, mpc: MPCParams) -> float:
@@ -65,8 +70,8 @@ class Variant:
     changes : dict
         ``MPCParams`` fields changed from the scenario's (e.g. ``embedding``).
     fast : bool
-        Run the LPVMPC on the fast path (:mod:`mpcbook.controllers.lpvmpc_fast`; same QP, same
-        plan to 1e-5, tested) instead of the readable CVXPY path.
+        Run the LPVMPC on the fast backend (:data:`FAST_SOLVER`; same QP, same plan to 1e-6,
+        tested) instead of the readable CVXPY problem.
     """
 
     label: str
@@ -109,13 +114,10 @@ COLUMNS: dict[str, str] = {
 
 
 def _controller(variant: Variant, problem):
-    if variant.controller == "nmpc":
-        from .controllers.nmpc import NMPC
-
-        return NMPC(problem)
     from .controllers import make_controller
 
-    return make_controller("lpvmpc", problem, solver="osqp-fast" if variant.fast else None)
+    solver = (FAST_SOLVER if variant.fast else None) if variant.controller == "lpvmpc" else None
+    return make_controller(variant.controller, problem, solver=solver)
 
 
 def run_variant(scenario, variant: Variant, steps: int | None = None) -> tuple[dict, object]:
@@ -207,3 +209,70 @@ def markdown_table(rows: list[dict], columns: dict[str, str] = COLUMNS) -> str:
     sep = "| " + " | ".join("---" for _ in columns) + " |"
     body = ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join([head, sep, *body])
+
+
+def solve_problem1_with_rows(problem, qp, guess: tuple[np.ndarray, np.ndarray],
+                             tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray, float]:
+    """The NLP that iterated scheduling with ``embedding = "ltv"`` is SQP on, solved by IPOPT.
+
+    Problem 1 (eq. 11a-e) with the Euler model (11b) and Problem 2's linear constraints of one
+    sample taken from ``qp`` (a :class:`mpcbook.controllers.qp.StageQP`, in its centred frame):
+    state box, road rows of eq. (6), the *active tangent rows* of eq. (8) (hard) instead of the
+    circle, input box and rates. Iterated scheduling with the LTV model is the Gauss-Newton SQP
+    method on this NLP, so a converged iteration must reach its solution.
+
+    Parameters
+    ----------
+    problem : ControlProblem
+    qp : StageQP
+        One sample's numbers (``z0``, ``z_ref``, ``u_prev``, road and obstacle rows, the box).
+    guess : (states (N+1, 6), inputs (N, 2))
+        IPOPT's initial point, in the QP's frame.
+    tol : float
+        IPOPT's tolerance.
+
+    Returns
+    -------
+    states : numpy.ndarray, shape (N + 1, 6)
+        In the QP's frame.
+    inputs : numpy.ndarray, shape (N, 2)
+    objective : float
+        Eq. (11a) at the solution.
+    """
+    import casadi as ca
+
+    from .model import dynamics
+
+    mpc, N = problem.mpc, problem.mpc.horizon
+    opti = ca.Opti()
+    Z, U = opti.variable(6, N + 1), opti.variable(2, N)
+    W = np.column_stack([np.tile(np.asarray(mpc.Q)[:, None], (1, N)), np.asarray(mpc.P)])
+    cost = sum(ca.sumsqr(np.sqrt(W[:, i]) * (Z[:, i] - qp.z_ref[i])) for i in range(N + 1))
+    cost += sum(ca.sumsqr(np.sqrt(mpc.R) * U[:, i]) for i in range(N))  # eq. (11a)
+    opti.minimize(cost)
+    opti.subject_to(Z[:, 0] == qp.z0)  # (11c)
+    for i in range(N):
+        opti.subject_to(Z[:, i + 1] == Z[:, i] + mpc.ts * dynamics(Z[:, i], U[:, i], problem.vehicle))  # (11b)
+        X, Y = Z[0, i + 1], Z[1, i + 1]
+        lateral = qp.road_normal[i, 0] * X + qp.road_normal[i, 1] * Y  # eq. (6)
+        opti.subject_to(opti.bounded(qp.road_lower[i], lateral, qp.road_upper[i]))
+        for j in np.flatnonzero(qp.obs_active[:, i]):  # eq. (8), active rows only (others read 0 >= -1)
+            opti.subject_to(qp.obs_a[j, i] * X + qp.obs_b[j, i] * Y >= qp.obs_c[j, i])
+        heading = Z[4, i + 1] - (qp.z_ref[i + 1, 4] if mpc.heading_bound == "relative" else 0.0)
+        opti.subject_to(opti.bounded(mpc.vx_min, Z[2, i + 1], mpc.vx_max))  # (11d)
+        opti.subject_to(opti.bounded(-mpc.vy_max, Z[3, i + 1], mpc.vy_max))
+        opti.subject_to(opti.bounded(-mpc.psi_max, heading, mpc.psi_max))
+        opti.subject_to(opti.bounded(-mpc.omega_max, Z[5, i + 1], mpc.omega_max))
+        for expr, lo, hi in ((X, qp.box[0], qp.box[1]), (Y, qp.box[2], qp.box[3])):
+            if np.isfinite(lo):
+                opti.subject_to(expr >= lo)
+            if np.isfinite(hi):
+                opti.subject_to(expr <= hi)
+        opti.subject_to(opti.bounded(mpc.input_lower, U[:, i], mpc.input_upper))  # (11e)
+        previous = qp.u_prev if i == 0 else U[:, i - 1]
+        opti.subject_to(opti.bounded(-mpc.input_rate, U[:, i] - previous, mpc.input_rate))  # Sec. IV
+    opti.set_initial(Z, np.asarray(guess[0]).T)
+    opti.set_initial(U, np.asarray(guess[1]).T)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": tol, "sb": "yes"})
+    sol = opti.solve()
+    return np.array(sol.value(Z)).T, np.array(sol.value(U)).T, float(sol.value(cost))

@@ -1,20 +1,24 @@
-"""The exact LPV embedding of eq. (12) and its discretisations, eq. (13).
+"""The exact LPV embedding of eq. (12) and its discretisation, eq. (13).
 
 The paper schedules on ``p = (vx, vy, delta, psi)`` and writes eq. (3) as
 ``z_dot = A_c(p) z + B_c(p) u``. This is a quasi-LPV *rewriting*, not a
 linearisation: for every state with ``vx != 0`` and every input the identity
-``A_c(p) z + B_c(p) u == f(z, u)`` holds exactly (NOTES.md item 1, tested to
-machine precision). Two things the paper's text gets wrong or leaves implicit:
+``A_c(p) z + B_c(p) u == f(z, u)`` holds exactly (docs/paper-notes.md, exact-embedding;
+tested to machine precision). Two things the paper's text gets wrong or leaves implicit:
 
 * ``B_c`` is 6 x 2 (the text says 2 x 2), with columns ``u = [delta, a]``
-  (NOTES.md item 2);
-* the scheduling vector contains an input, ``delta`` (NOTES.md item 3), so a
-  controller schedules it from its previous plan (Algorithm 1).
+  (docs/paper-notes.md, bc-shape);
+* the scheduling vector contains an input, ``delta`` (docs/paper-notes.md,
+  schedule-contains-input), so a controller schedules it from its previous plan (Algorithm 1).
 
 Because the heading ``psi`` is scheduled, the columns of ``X`` and ``Y`` carry
 ``cos(psi)``, ``sin(psi)`` multiplying ``vx`` and ``vy``: the prediction keeps no
-coupling from a change of heading to the position (the chapter on the embedding
-shows this, and the "beyond the paper" variants restore it).
+coupling from a change of heading to the position (chapter 2 shows this; the other
+embeddings of :mod:`mpcbook.prediction` restore it).
+
+This module is the one place where eq. (12) and the discretisations (forward Euler,
+eq. 13, and the zero-order hold by matrix exponential) are written; every function
+works on one schedule or on a stack of them (a whole horizon at once).
 """
 
 from __future__ import annotations
@@ -26,12 +30,15 @@ from scipy.linalg import expm
 
 from .params import VehicleParams
 
-__all__ = ["scheduling", "continuous_matrices", "discrete_matrices", "VX_FLOOR"]
+__all__ = ["scheduling", "continuous_matrices", "discrete_matrices", "discretize", "VX_FLOOR",
+           "DISCRETIZATIONS"]
 
 _DEFAULT = VehicleParams()
 
-#: Smallest speed ever used as a scheduling value, m/s (NOTES.md item 12).
+#: Smallest speed ever used as a scheduling value, m/s (docs/paper-notes.md, one-over-vx).
 VX_FLOOR = 1e-3
+#: Discretisation methods of :func:`discretize`.
+DISCRETIZATIONS = ("euler", "zoh")
 
 
 def scheduling(z: Any, u: Any) -> np.ndarray:
@@ -42,7 +49,7 @@ def scheduling(z: Any, u: Any) -> np.ndarray:
     z : array_like, shape (6,) or (K, 6)
         State(s) ``[X, Y, vx, vy, psi, omega]``.
     u : array_like, shape (2,) or (K, 2)
-        Input(s) ``[delta, a]``; ``delta`` is part of the schedule (NOTES.md item 3).
+        Input(s) ``[delta, a]``; ``delta`` is part of the schedule.
 
     Returns
     -------
@@ -59,15 +66,15 @@ def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np
 
     Parameters
     ----------
-    p : array_like, shape (4,)
-        Scheduling ``(vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx != 0``.
+    p : array_like, shape (4,) or (K, 4)
+        Scheduling ``(vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx`` finite and non-zero.
     params : VehicleParams, optional
         Table I when ``None``.
 
     Returns
     -------
-    A_c : numpy.ndarray, shape (6, 6)
-    B_c : numpy.ndarray, shape (6, 2)
+    A_c : numpy.ndarray, shape (6, 6) or (K, 6, 6)
+    B_c : numpy.ndarray, shape (6, 2) or (K, 6, 2)
         Columns ordered as ``u = [delta, a]``.
 
     Notes
@@ -82,72 +89,95 @@ def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np
         a_{64} &= (\gamma_r - \gamma_f)/v_x, &
         a_{66} &= -(\gamma_f l_f + \gamma_r l_r)/v_x,
 
-    the third row carries ``vy`` in the ``omega`` column (so ``omega vy`` of eq. 3c),
-    and :math:`B_c = [0, 0, 0, \beta_f\cos\delta, 0, \gamma_f;\ 0, 0, 1, 0, 0, 0]^\top`.
+    the first two rows rotate ``(vx, vy)`` by the scheduled ``psi`` (eq. 3a-b), the third row
+    carries ``vy`` in the ``omega`` column (so ``omega vy`` of eq. 3c), and
+    :math:`B_c = [0, 0, 0, \beta_f\cos\delta, 0, \gamma_f;\ 0, 0, 1, 0, 0, 0]^\top`.
     """
     P = params or _DEFAULT
-    vx, vy, delta, psi = (float(v) for v in np.asarray(p, dtype=float).ravel()[:4])
-    if vx == 0.0 or not np.isfinite(vx):
-        raise ValueError(f"scheduled speed vx must be finite and non-zero, got {vx}")
+    p = np.asarray(p, dtype=float)
+    if p.shape[-1:] != (4,):
+        raise ValueError(f"p: the schedule must end in 4 entries (vx, vy, delta, psi), got shape {p.shape}")
+    vx, vy, delta, psi = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    if not (np.all(np.isfinite(vx)) and np.all(vx != 0.0)):
+        bad = vx[~(np.isfinite(vx) & (vx != 0.0))].ravel()[0]
+        raise ValueError(f"p[0] (vx): the scheduled speed must be finite and non-zero, got {float(bad):g} m/s")
     c, s, cd = np.cos(psi), np.sin(psi), np.cos(delta)
     bf, br, gf, gr = P.beta_f, P.beta_r, P.gamma_f, P.gamma_r
-    a44 = -(bf * cd + br) / vx
-    a46 = -vx - (bf * cd * P.l_f - br * P.l_r) / vx
-    a64 = (gr - gf) / vx
-    a66 = -(gf * P.l_f + gr * P.l_r) / vx
-    A_c = np.array(
-        [
-            [0.0, 0.0, c, -s, 0.0, 0.0],  # eq. (3a)
-            [0.0, 0.0, s, c, 0.0, 0.0],  # eq. (3b)
-            [0.0, 0.0, 0.0, 0.0, 0.0, vy],  # eq. (3c): omega * vy
-            [0.0, 0.0, 0.0, a44, 0.0, a46],  # eq. (3d)
-            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],  # eq. (3e)
-            [0.0, 0.0, 0.0, a64, 0.0, a66],  # eq. (3f)
-        ]
-    )
-    B_c = np.array(
-        [
-            [0.0, 0.0],
-            [0.0, 0.0],
-            [0.0, 1.0],  # a enters eq. (3c)
-            [bf * cd, 0.0],  # delta enters eq. (3d) through F_yf cos(delta)
-            [0.0, 0.0],
-            [gf, 0.0],  # delta enters eq. (3f) through l_f F_yf
-        ]
-    )
+    A_c = np.zeros(p.shape[:-1] + (6, 6))
+    A_c[..., 0, 2], A_c[..., 0, 3] = c, -s  # eq. (3a)
+    A_c[..., 1, 2], A_c[..., 1, 3] = s, c  # eq. (3b)
+    A_c[..., 2, 5] = vy  # eq. (3c): omega * vy
+    A_c[..., 3, 3] = -(bf * cd + br) / vx  # a44, eq. (3d)
+    A_c[..., 3, 5] = -vx - (bf * cd * P.l_f - br * P.l_r) / vx  # a46
+    A_c[..., 4, 5] = 1.0  # eq. (3e)
+    A_c[..., 5, 3] = (gr - gf) / vx  # a64, eq. (3f)
+    A_c[..., 5, 5] = -(gf * P.l_f + gr * P.l_r) / vx  # a66
+    B_c = np.zeros(p.shape[:-1] + (6, 2))
+    B_c[..., 2, 1] = 1.0  # a enters eq. (3c)
+    B_c[..., 3, 0] = bf * cd  # delta enters eq. (3d) through F_yf cos(delta)
+    B_c[..., 5, 0] = gf  # delta enters eq. (3f) through l_f F_yf
     return A_c, B_c
+
+
+def discretize(A_c: np.ndarray, B_c: np.ndarray, ts: float, method: str = "euler",
+               c_c: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r"""Discretise ``z_dot = A_c z + B_c u + c_c`` over one sample with the input held.
+
+    Parameters
+    ----------
+    A_c : numpy.ndarray, shape (..., n, n)
+    B_c : numpy.ndarray, shape (..., n, m)
+    ts : float
+        Sample time, s (> 0).
+    method : {"euler", "zoh"}
+        ``"euler"``: eq. (13), ``A = I + ts A_c``, ``B = ts B_c``, ``c = ts c_c``.
+        ``"zoh"``: exact for a held input and frozen matrices, one (batched) matrix exponential
+        :math:`\exp\left(t_s\begin{smallmatrix}A_c & B_c & c_c\\ 0 & 0 & 0\end{smallmatrix}\right)
+        = \begin{smallmatrix}A & B & c\\ 0 & I & 0\\ 0 & 0 & 1\end{smallmatrix}`.
+    c_c : numpy.ndarray, shape (..., n), optional
+        Affine term (zero when ``None``).
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (..., n, n)
+    B : numpy.ndarray, shape (..., n, m)
+    c : numpy.ndarray, shape (..., n)
+    """
+    if not (np.isfinite(ts) and ts > 0):
+        raise ValueError(f"ts: must be a finite sample time > 0 s, got {ts}")
+    n, m = B_c.shape[-2], B_c.shape[-1]
+    if c_c is None:
+        c_c = np.zeros(A_c.shape[:-1])
+    if method == "euler":  # eq. (13)
+        return np.eye(n) + ts * A_c, ts * B_c, ts * c_c
+    if method != "zoh":
+        raise ValueError(f"method: must be one of {', '.join(map(repr, DISCRETIZATIONS))}, got {method!r}")
+    M = np.zeros(A_c.shape[:-2] + (n + m + 1, n + m + 1))
+    M[..., :n, :n], M[..., :n, n:n + m], M[..., :n, n + m] = A_c, B_c, c_c
+    E = expm(M * ts)
+    return E[..., :n, :n], E[..., :n, n:n + m], E[..., :n, n + m]
 
 
 def discrete_matrices(p: Any, ts: float, params: VehicleParams | None = None,
                       method: str = "euler") -> tuple[np.ndarray, np.ndarray]:
-    r"""Discrete-time LPV matrices ``A(p)``, ``B(p)`` of eq. (13).
+    r"""Discrete-time LPV matrices ``A(p)``, ``B(p)`` of eq. (13) (or their zero-order hold).
 
     Parameters
     ----------
-    p : array_like, shape (4,)
+    p : array_like, shape (4,) or (K, 4)
         Scheduling ``(vx, vy, delta, psi)`` held over the sample.
     ts : float
         Sample time, s.
     params : VehicleParams, optional
         Table I when ``None``.
     method : {"euler", "zoh"}
-        ``"euler"``: the paper's ``A = I + ts A_c``, ``B = ts B_c`` (eq. 13).
-        ``"zoh"``: exact for a held input and frozen schedule,
-        :math:`\exp\left(\begin{smallmatrix}A_c & B_c\\ 0 & 0\end{smallmatrix}\right) t_s
-        = \left(\begin{smallmatrix}A & B\\ 0 & I\end{smallmatrix}\right)`.
+        ``"euler"``: the paper's ``A = I + ts A_c``, ``B = ts B_c`` (eq. 13);
+        ``"zoh"``: exact for a held input and frozen schedule (:func:`discretize`).
 
     Returns
     -------
-    A : numpy.ndarray, shape (6, 6)
-    B : numpy.ndarray, shape (6, 2)
+    A : numpy.ndarray, shape (6, 6) or (K, 6, 6)
+    B : numpy.ndarray, shape (6, 2) or (K, 6, 2)
     """
-    A_c, B_c = continuous_matrices(p, params)
-    if method == "euler":
-        return np.eye(6) + ts * A_c, ts * B_c  # eq. (13)
-    if method == "zoh":
-        M = np.zeros((8, 8))
-        M[:6, :6] = A_c
-        M[:6, 6:] = B_c
-        E = expm(M * ts)
-        return E[:6, :6], E[:6, 6:]
-    raise ValueError(f"method must be 'euler' or 'zoh', not {method!r}")
+    A, B, _ = discretize(*continuous_matrices(p, params), ts, method)
+    return A, B

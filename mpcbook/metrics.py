@@ -15,31 +15,16 @@ outside check can re-derive it:
 
 from __future__ import annotations
 
-from functools import lru_cache
-
-import casadi as ca
 import numpy as np
 
 from .constraints import Obstacle, lateral_error
-from .model import plant_substeps, rk4_step
+from .model import plant_substeps, rk4_function
 from .params import VehicleParams
 
 __all__ = ["dense_path", "path_clearance", "road_violation", "polyline_violation",
            "rms_position_error", "solve_time_stats", "steering_quality", "summarize"]
 
 OK_STATUSES = ("optimal", "optimal_inaccurate")
-
-
-@lru_cache(maxsize=8)
-def _rk4_dense(n_sub: int, params: VehicleParams) -> ca.Function:
-    z = ca.SX.sym("z", 6)
-    u = ca.SX.sym("u", 2)
-    ts = ca.SX.sym("ts")
-    step = ca.Function("rk4", [z, u, ts], [rk4_step(z, u, ts / n_sub, params)])
-    out = [z]
-    for _ in range(n_sub):
-        out.append(step(out[-1], u, ts))
-    return ca.Function("dense", [z, u, ts], [ca.horzcat(*out)])
 
 
 def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
@@ -68,7 +53,7 @@ def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
         n = max(points, plant_substeps(float(states[k, 2]), ts, p))
         n = 1 << (n - 1).bit_length()
         n = min(n, 1024)
-        seg = np.asarray(_rk4_dense(n, p)(states[k], inputs[k], ts)).T
+        seg = np.asarray(rk4_function(n, p, dense=True)(states[k], inputs[k], ts)).T
         rows.append(seg[:-1])
     rows.append(states[-1:])
     return np.vstack(rows)

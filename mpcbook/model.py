@@ -1,16 +1,14 @@
 """The dynamic bicycle model of eq. (3) and its integrators.
 
-Equation numbers are those of the compiled paper (see README.md, "Equation numbers").
-
 One definition, :func:`dynamics`, serves the plant (NumPy), the NMPC (CasADi
-symbols) and the chapters. As in the paper (NOTES.md item 4), the yaw equation (3f)
+symbols) and the chapters. As in the paper (docs/paper-notes.md, yaw-equation), the yaw equation (3f)
 has no ``cos(delta)`` on the front tyre force, a simplification of Rajamani's model;
 the lateral equation (3d) keeps it.
 
 The plant is the continuous model integrated accurately under a held input
 (:func:`plant_step`: fixed-step RK4 with enough sub-steps for the current speed);
 the paper's one forward Euler step per sample (:func:`euler_step`) is unstable at
-``ts = 0.05 s`` below about 10 m/s (NOTES.md item 11) and is offered for replication
+``ts = 0.05 s`` below about 10 m/s (docs/paper-notes.md, euler-low-speed) and is offered for replication
 only.
 """
 
@@ -33,6 +31,7 @@ __all__ = [
     "rk4_step",
     "plant_step",
     "plant_substeps",
+    "rk4_function",
     "simulate_inputs",
 ]
 
@@ -104,7 +103,7 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
         \dot\psi &= \omega                                         && (3e)\\
         \dot\omega &= \tfrac{2}{I_z}(l_f F_{yf} - l_r F_{yr})       && (3f)
 
-    Equation (3f) has no ``cos(delta)``, as in the paper (NOTES.md item 4).
+    Equation (3f) has no ``cos(delta)``, as in the paper (docs/paper-notes.md, yaw-equation).
     """
     p = params or _DEFAULT
     lib = _lib(z) if not isinstance(u, (ca.SX, ca.MX)) else ca
@@ -125,7 +124,7 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
 def euler_step(z: Any, u: Any, ts: float, params: VehicleParams | None = None) -> Any:
     """One forward Euler step ``z + ts f(z, u)`` (footnote 1; eq. 11b of Problem 1).
 
-    Unstable at ``ts = 0.05 s`` below about 10 m/s (NOTES.md item 11); used by the
+    Unstable at ``ts = 0.05 s`` below about 10 m/s (docs/paper-notes.md, euler-low-speed); used by the
     paper's NMPC prediction and, for replication only, as a plant.
     """
     return z + ts * dynamics(z, u, params)
@@ -164,19 +163,24 @@ def plant_substeps(vx: float, ts: float, params: VehicleParams | None = None,
     return max(8, math.ceil(ts * lateral_stiffness(vx, params) / h_lambda))
 
 
-@lru_cache(maxsize=16)
-def _rk4_function(n_sub: int, params: VehicleParams) -> ca.Function:
-    """A compiled CasADi function taking ``n_sub`` RK4 steps of ``ts / n_sub``."""
+@lru_cache(maxsize=32)
+def rk4_function(n_sub: int, params: VehicleParams, dense: bool = False) -> ca.Function:
+    """A compiled CasADi function ``(z, u, ts) -> z(ts)`` taking ``n_sub`` RK4 steps of ``ts / n_sub``.
+
+    The one integrator of the package: the plant (:func:`plant_step`), the dense path of the
+    metrics (``dense=True``: every intermediate state, shape (6, n_sub + 1)) and, through
+    :func:`rk4_step`, the NMPC's ``"zoh"`` prediction. The loop is unrolled once at
+    construction and evaluated in C afterwards.
+    """
     z = ca.SX.sym("z", 6)
     u = ca.SX.sym("u", 2)
     ts = ca.SX.sym("ts")
-    h = ts / n_sub
-    step = ca.Function("rk4", [z, u, ts], [rk4_step(z, u, h, params)])
-    zs = z
-    # the loop is unrolled once at construction and evaluated in C afterwards
+    step = ca.Function("rk4", [z, u, ts], [rk4_step(z, u, ts / n_sub, params)])
+    states = [z]
     for _ in range(n_sub):
-        zs = step(zs, u, ts)
-    return ca.Function(f"plant_rk4_{n_sub}", [z, u, ts], [zs])
+        states.append(step(states[-1], u, ts))
+    out = ca.horzcat(*states) if dense else states[-1]
+    return ca.Function(f"rk4_{n_sub}{'_dense' if dense else ''}", [z, u, ts], [out])
 
 
 def plant_step(z: np.ndarray, u: np.ndarray, ts: float,
@@ -212,7 +216,7 @@ def plant_step(z: np.ndarray, u: np.ndarray, ts: float,
     while n > 256:  # very low speed: split the sample rather than build huge functions
         n //= 2
         chunks *= 2
-    f = _rk4_function(n, p)
+    f = rk4_function(n, p)
     for _ in range(chunks):
         z = np.asarray(f(z, u, ts / chunks)).ravel()
     return z

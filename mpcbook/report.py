@@ -3,7 +3,8 @@
 Writes into the output folder:
 
 * ``<scenario>-<controller>/result.json`` for the four runs, and ``<scenario>-lpvmpc-fast`` for
-  the LPVMPC's fast path (written as the run goes, so an interrupted run keeps what it has);
+  the LPVMPC on its fast backend (:data:`FAST_SOLVER`; the same plan as the readable CVXPY
+  problem), each written as the run goes, so an interrupted run keeps what it has;
 * the paper's figures as PNG: ``fig2_tangent_construction.png`` (the missing Fig. 2 for the
   actual scenario), ``fig3_paths_rt.png``, ``fig4_steering_rt.png``, ``fig5_acceleration_rt.png``,
   ``fig6_paths_obstacle.png`` (with a zoom on the overtaking), ``fig7_steering_obstacle.png``,
@@ -34,8 +35,9 @@ PAPER_TIMES = {
 }
 SCENARIOS = ("paper-rt", "paper-obstacle")
 CONTROLLERS = ("nmpc", "lpvmpc")
-#: The LPVMPC's fast path (the same CVXPY problem, CVXPY's per-solve work skipped): a third run.
+#: The LPVMPC on its fast backend (the same QP, solved without CVXPY's per-solve work): a third run.
 FAST = "lpvmpc-fast"
+FAST_SOLVER = "osqp-sparse"
 RUNS = CONTROLLERS + (FAST,)
 QUICK_STEPS = {"paper-rt": 40, "paper-obstacle": 90}
 
@@ -64,7 +66,7 @@ def _make(controller_name: str, problem):
     from .controllers import make_controller
 
     if controller_name == FAST:
-        return make_controller("lpvmpc", problem, solver="osqp-fast")
+        return make_controller("lpvmpc", problem, solver=FAST_SOLVER)
     return make_controller(controller_name, problem)
 
 
@@ -235,9 +237,8 @@ def _reading(results: dict, ratios: dict) -> list[str]:
         if pairs:
             overhead = ", ".join(f"{1e3 * d:.1f} ms of {1e3 * n:.1f} ms ({s})" for s, d, n in pairs)
             out.append("- The readable LPVMPC pays CVXPY's per-solve Python work on every step (readable minus fast "
-                       f"path, against the NMPC's whole step: {overhead}); the fast path drives the same CVXPY "
-                       "problem's data into OSQP directly (`mpcbook bench` compares it with a hand-built QP, the "
-                       "floor).")
+                       f"path, against the NMPC's whole step: {overhead}); the fast path hands the same QP, "
+                       f"assembled by hand ({FAST_SOLVER}), to the solver directly.")
         split = []
         for s in ratios:
             run = results.get((s, FAST))
@@ -247,10 +248,7 @@ def _reading(results: dict, ratios: dict) -> list[str]:
                 split.append(f"{1e3 * step:.2f} ms per step, of which OSQP's own time (its update, iterations and "
                              f"polish) {1e3 * solver:.2f} ms and Python {1e3 * (step - solver):.2f} ms ({s}, medians)")
         if split:
-            out.append("- Where the fast path's time goes: " + "; ".join(split) + ". For scale, acados (SQP-RTI, "
-                       "generated C code) is quoted at 0.15-0.2 ms per whole step on this problem (not measured "
-                       "here): OSQP alone, at the 1e-6 tolerance with polishing that keeps the fast path equal to "
-                       "the readable one, costs more than that.")
+            out.append("- Where the fast path's time goes: " + "; ".join(split) + ".")
     for scen in SCENARIOS:
         for c in RUNS:
             if (scen, c) not in results:

@@ -1,11 +1,12 @@
-"""Scenario files (TOML, CONTRACT.md): loading and validation.
+"""Scenario files (TOML): loading and validation.
 
 A scenario fixes the road, the obstacles, the initial state and optionally the
 controller settings and the number of steps. Every field is checked; a mistake
 raises :class:`ScenarioError`, whose message is one line naming the file, the field
 and what is wrong (the command line prints it and exits with code 2).
 
-Besides CONTRACT.md's keys, mpcbook accepts (documented in README.md):
+Besides the road, obstacle, initial-state and simulation tables, a scenario accepts
+(every key is listed in the file-format reference under ``docs/``):
 
 * ``[road] file = "points.csv"``: reference points from a CSV file (two columns
   ``x, y`` in m, an optional header line), relative to the scenario file;
@@ -13,7 +14,9 @@ Besides CONTRACT.md's keys, mpcbook accepts (documented in README.md):
   keys of ``[road]`` (``amplitude``, ``wavelength``, ``v_bend``, ``v_straight``,
   ``n_points``);
 * ``[controller]``: every field of :class:`mpcbook.params.MPCParams` (weights ``Q``,
-  ``R``, ``P``, bounds, rate limits, ``heading_bound``, slack weights, solver tolerance).
+  ``R``, ``P``, bounds, rate limits, ``heading_bound``, slack weights, solver tolerance and
+  the LPVMPC's options), validated by ``MPCParams`` itself; ``embedding`` also accepts
+  ``"auto"``, the default of scenario files, and ``path_margin`` defaults to ``true`` here.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import numpy as np
 
 from .constraints import Obstacle
 from .controllers.base import ControlProblem
-from .params import MPCParams, VehicleParams
+from .params import MPCParams, ParameterError, VehicleParams
 from .reference import GENERATORS, kinematic_reference
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "road_band_box"]
@@ -39,46 +42,10 @@ __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "r
 _TOP_KEYS = {"name", "description", "road", "obstacle", "initial", "controller", "simulation"}
 _ROAD_KEYS = {"x", "y", "generator", "file", "width_right", "width_left"}
 _OBSTACLE_KEYS = {"x", "y", "radius"}
-_CHOICES = {
-    "discretization": ("euler", "zoh"),
-    "obstacle_constraint": ("soft", "hard"),
-    "heading_bound": ("absolute", "relative"),
-    "embedding": ("auto", "paper", "sinc", "secant", "ltv"),  # issue 9 (mpcbook.lpv_variants); auto: below
-    "schedule_source": ("plan", "rollout"),
-    "trust_region_mode": ("soft", "hard"),
-}
-_CONTROLLER_FIELDS = {f.name: f for f in dataclasses.fields(MPCParams) if f.name != "extra"}
-_VECTOR_LENGTHS = {"Q": 6, "R": 2, "P": 6, "position_bounds": 4}
-
-
-def _relaxation(src: str, name: str, value: Any) -> float:
-    v = _number(src, name, value, nonnegative=True)
-    if v >= 1.0:
-        raise ScenarioError(src, name, f"must be in [0, 1), got {value!r}")
-    return v
-
-
-def _flag(src: str, name: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ScenarioError(src, name, f"must be true or false, got {value!r}")
-    return value
-
-
-def _initial_schedule(src: str, name: str, value: Any) -> str:
-    if value not in ("frozen", "reference"):
-        raise ScenarioError(src, name, f"must be 'frozen' or 'reference', got {value!r}")
-    return value
-
-
-#: LPVMPC options kept in ``MPCParams.extra`` (:mod:`mpcbook.controllers.scheduling`): the schedule
-#: relaxation ``w`` (0 is Algorithm 1 as written), the obstacle activation band (m), the retry of an
-#: infeasible QP on the reference schedule, and the schedule at ``k = 0``.
-_LPVMPC_EXTRA = {
-    "schedule_relaxation": _relaxation,
-    "activation_band": lambda src, name, v: _number(src, name, v, nonnegative=True),
-    "reference_retry": _flag,
-    "initial_schedule": _initial_schedule,
-}
+#: ``[controller]`` keys: every field of :class:`mpcbook.params.MPCParams` (validated there).
+_CONTROLLER_KEYS = {f.name for f in dataclasses.fields(MPCParams)}
+#: ``embedding = "auto"`` (the scenario files' default) is resolved here (:func:`_resolve_auto_embedding`).
+_AUTO = "auto"
 
 
 class ScenarioError(ValueError):
@@ -143,7 +110,7 @@ class Scenario:
 
     @property
     def position_bounds(self) -> tuple[float, float, float, float]:
-        """The (X, Y) box used by the controllers (CONTRACT.md ``position_bounds``), m."""
+        """The (X, Y) box used by the controllers (``[controller] position_bounds``, or the road band's box), m."""
         if self.mpc.position_bounds is not None:
             return tuple(self.mpc.position_bounds)
         return road_band_box(self.road_x, self.road_y, self.width_right, self.width_left)
@@ -296,46 +263,17 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
     if not isinstance(description, str):
         raise ScenarioError(src, "description", "must be a string")
 
-    # [controller] first: ts and horizon shape the road checks
-    ctrl = _table(src, "controller", data.get("controller", {}), set(_CONTROLLER_FIELDS) | set(_LPVMPC_EXTRA))
-    changes: dict[str, Any] = {}
-    extra: dict[str, Any] = {}
-    for key, val in ctrl.items():
-        fname = f"controller.{key}"
-        if key in _LPVMPC_EXTRA:
-            extra[key] = _LPVMPC_EXTRA[key](src, fname, val)
-            continue
-        default = _CONTROLLER_FIELDS[key].default
-        if key in _CHOICES:
-            if val not in _CHOICES[key]:
-                raise ScenarioError(src, fname, f"must be one of {', '.join(map(repr, _CHOICES[key]))},"
-                                    f" got {val!r}")
-            changes[key] = val
-        elif key in ("sampling_margin", "brake_for_blockage", "path_margin"):
-            if not isinstance(val, bool):
-                raise ScenarioError(src, fname, f"must be true or false, got {val!r}")
-            changes[key] = val
-        elif key in ("horizon", "scheduling_iterations"):
-            changes[key] = _integer(src, fname, val, minimum=1)
-        elif key in _VECTOR_LENGTHS:
-            vec = _vector(src, fname, val, _VECTOR_LENGTHS[key])
-            if key == "position_bounds":
-                if vec[0] >= vec[1] or vec[2] >= vec[3]:
-                    raise ScenarioError(src, fname, "must be [X_min, X_max, Y_min, Y_max] with min < max")
-            elif np.any(vec < 0) or (key == "R" and np.any(vec <= 0)):
-                raise ScenarioError(src, fname, "must be >= 0" + (" and R > 0" if key == "R" else ""))
-            changes[key] = tuple(float(v) for v in vec)
-        elif isinstance(default, (int, float)) or default is None:
-            nonneg = key in ("safety_margin", "trust_region")
-            changes[key] = _number(src, fname, val, positive=not nonneg and key not in
-                                   ("a_min",), nonnegative=nonneg)
-        else:  # pragma: no cover - every MPCParams field is handled above
-            raise ScenarioError(src, fname, "is not configurable")
-    mpc = MPCParams().with_(**changes, extra=extra)
-    if mpc.a_min >= 0 or mpc.a_min >= mpc.a_max:
-        raise ScenarioError(src, "controller.a_min", "must be < 0 and < a_max")
-    if mpc.vx_min >= mpc.vx_max:
-        raise ScenarioError(src, "controller.vx_min", "must be < vx_max")
+    # [controller] first: ts and horizon shape the road checks. Every value is validated by
+    # MPCParams itself (one place for the command line, the loader and the constructors).
+    ctrl = _table(src, "controller", data.get("controller", {}), _CONTROLLER_KEYS)
+    changes = {key: (tuple(val) if isinstance(val, list) else val) for key, val in ctrl.items()}
+    auto_embedding = changes.get("embedding", _AUTO) == _AUTO
+    if auto_embedding:
+        changes.pop("embedding", None)
+    try:
+        mpc = MPCParams().with_(**changes)
+    except ParameterError as err:
+        raise ScenarioError(src, f"controller.{err.field}", err.problem) from None
 
     if "road" not in data:
         raise ScenarioError(src, "road", "missing (required table)")
@@ -406,7 +344,7 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
         # on by default too): without it the LPVMPC rides the tangent rows at the samples and the
         # continuous path keeps only millimetres (2-4 mm on tests/scenarios; -4 mm with N = 5)
         mpc = mpc.with_(path_margin=True)
-    if ctrl.get("embedding", "auto") == "auto":
+    if auto_embedding:
         mpc, embedding_note = _resolve_auto_embedding(mpc, z0, kinematic_reference(x, y, mpc.ts))
         if embedding_note:
             note = f"{note}; also {embedding_note}" if note else embedding_note

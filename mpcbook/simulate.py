@@ -30,8 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers.base import Controller, ControlProblem, ControlStep
-from .controllers.scheduling import fallback_input
+from .controllers.base import Controller, ControlProblem, ControlStep, fallback_input
 from .metrics import summarize
 from .model import plant_step
 
@@ -218,7 +217,7 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
             except KeyboardInterrupt:
                 raise
             except Exception as err:  # recorded, handled, never lost
-                u = fallback_input(None, u_prev, problem)  # keep steering, brake within the rate limit
+                u = fallback_input(u_prev, m)  # keep steering, brake within the rate limit
                 status = "solver_error"
                 out = ControlStep(u=u, status=status, predicted_states=np.tile(z, (m.horizon + 1, 1)),
                                   predicted_inputs=np.tile(u, (m.horizon, 1)),
@@ -264,12 +263,9 @@ def _settings(problem: ControlProblem) -> dict:
     """Every controller setting of the run (MPCParams fields), as plain JSON values."""
     out = {}
     for f in dataclasses.fields(problem.mpc):
-        if f.name == "extra":
-            continue
         value = getattr(problem.mpc, f.name)
         out[f.name] = list(value) if isinstance(value, tuple) else value
     out["position_bounds"] = [float(b) for b in problem.position_bounds]
-    out.update({k: v for k, v in problem.mpc.extra.items() if isinstance(v, (str, bool, int, float))})
     return out
 
 

@@ -326,7 +326,7 @@ def _nonlinear_algorithm1_map(v: float, mpc: MPCParams, relaxation: float = 0.0)
     other scheduled quantities sit at their reference values. The plan is a time-varying
     least squares over the horizon with eq. (13)'s matrices along the schedule; the next
     schedule is the plan's headings, averaged with the shifted old schedule (weight
-    ``relaxation``) as mpcbook.controllers.scheduling does.
+    ``relaxation``) as mpcbook.controllers.algorithm1 does.
     """
     N, ts = mpc.horizon, mpc.ts
     sq = np.sqrt
@@ -413,11 +413,10 @@ def test_linear_analysis_predicts_the_package_lpvmpc(v):
     40 m/s at the predicted rate."""
     from mpcbook.controllers.base import ControlProblem
     from mpcbook.controllers.lpvmpc import LPVMPC
-    from mpcbook.controllers.scheduling import DEFAULT_SCHEDULE_RELAXATION
     from mpcbook.simulate import run_closed_loop
 
-    steps, w = 12, DEFAULT_SCHEDULE_RELAXATION
-    mpc = MPC.with_(solver_tolerance=1e-9, extra={"schedule_relaxation": w})
+    steps, w = 12, MPC.schedule_relaxation
+    mpc = MPC.with_(solver_tolerance=1e-9, schedule_relaxation=w)
     n = steps + mpc.horizon + 2
     x = np.arange(n) * v * mpc.ts
     ref = kinematic_reference(x, np.zeros(n), mpc.ts)

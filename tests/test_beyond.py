@@ -11,15 +11,11 @@ import pytest
 from mpcbook.constraints import Obstacle
 from mpcbook.controllers import make_controller
 from mpcbook.controllers.base import ControlProblem
+from mpcbook.comparison import solve_problem1_with_rows
+from mpcbook.controllers.algorithm1 import Algorithm1, rollout
 from mpcbook.controllers.lpvmpc import LPVMPC
-from mpcbook.controllers.lpvmpc_variants import (
-    LPVMPCVariant,
-    rollout,
-    solve_problem1_with_rows,
-    uses_variants,
-)
 from mpcbook.model import dynamics, euler_step
-from mpcbook.params import MPCParams
+from mpcbook.params import MPCParams, ParameterError
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import ScenarioError, load_scenario, parse_scenario
 from mpcbook.simulate import run_closed_loop
@@ -46,23 +42,8 @@ def drive_to(controller, problem, z0, k_end):
     return res.states[-1], res.inputs[-1]
 
 
-def test_defaults_keep_the_paper_controller():
-    mpc = MPCParams()
-    assert not uses_variants(mpc)
-    problem, _ = bend_problem(mpc)
-    assert type(make_controller("lpvmpc", problem)) is LPVMPC
-    assert type(make_controller("lpvmpc", bend_problem(mpc.with_(embedding="secant"))[0])) is LPVMPCVariant
-    assert uses_variants(mpc.with_(path_margin=True))
-    assert uses_variants(mpc.with_(scheduling_iterations=2)) and uses_variants(mpc.with_(trust_region=0.1))
-
-
-def test_variant_with_paper_embedding_reproduces_the_lpvmpc():
-    mpc = MPCParams(obstacle_constraint="hard")
-    problem, z0 = bend_problem(mpc)
-    a = run_closed_loop(problem, LPVMPC(problem), z0, 60)
-    b = run_closed_loop(problem, LPVMPCVariant(problem), z0, 60)
-    assert a.status == b.status
-    assert np.max(np.abs(a.inputs - b.inputs)) < 1e-7 and np.max(np.abs(a.states - b.states)) < 1e-7
+def with_mpc(problem, **changes):
+    return ControlProblem(**{**problem.__dict__, "mpc": problem.mpc.with_(**changes)})
 
 
 @pytest.mark.parametrize("embedding", ["paper", "secant", "ltv"])
@@ -70,20 +51,22 @@ def test_variant_with_paper_embedding_reproduces_the_lpvmpc():
 @pytest.mark.parametrize("mode", ["soft", "hard"])
 def test_variant_problem_is_dpp(embedding, trust, mode):
     mpc = MPCParams(embedding=embedding, trust_region=trust, trust_region_mode=mode, obstacle_constraint=mode)
-    ctrl = LPVMPCVariant(bend_problem(mpc)[0])
-    assert ctrl.qp.is_dpp()
-    assert ("scheduling trust region" in ctrl.constraint_groups) == (trust > 0)
+    ctrl = LPVMPC(bend_problem(mpc)[0])
+    assert ctrl.backend.problem.is_dpp()
+    assert ("scheduling trust region" in ctrl.backend.constraint_groups) == (trust > 0)
 
 
 @pytest.mark.parametrize("embedding", ["sinc", "secant", "ltv"])
 def test_plan_satisfies_the_affine_model_and_every_line_of_problem_2(embedding):
     mpc = MPCParams(embedding=embedding, obstacle_constraint="hard")
     problem, z0 = bend_problem(mpc)
-    ctrl = LPVMPCVariant(problem)
+    ctrl = LPVMPC(problem)
     z, u_prev = drive_to(ctrl, problem, z0, 30)
     step = ctrl.step(30, z, u_prev)
     assert step.status == "optimal"
-    data, Z, U = ctrl.last_data, step.predicted_states, step.predicted_inputs
+    data, Z, U = ctrl.last_qp, np.array(step.predicted_states), step.predicted_inputs
+    Z[:, :2] -= data.origin  # the QP's (centred) frame
+    z = z - np.concatenate([data.origin, np.zeros(4)])
     assert np.max(np.abs(data.c)) > 1e-3 or embedding == "sinc"  # the affine term is used
     for i in range(mpc.horizon):  # (14b')
         assert np.abs(Z[i + 1] - data.A[i] @ Z[i] - data.B[i] @ U[i] - data.c[i]).max() < TOL
@@ -100,9 +83,9 @@ def _iterate(embedding, iterations=30, source="plan"):
                     obstacle_constraint="hard", schedule_source=source)
     problem, z0 = bend_problem(mpc)
     warm_mpc = mpc.with_(scheduling_iterations=1, embedding="ltv")  # the same start for every embedding
-    warm = LPVMPCVariant(ControlProblem(**{**problem.__dict__, "mpc": warm_mpc}))
+    warm = LPVMPC(ControlProblem(**{**problem.__dict__, "mpc": warm_mpc}))
     z, u_prev = drive_to(warm, problem, z0, 32)  # up to the obstacle, then one iterated step
-    ctrl = LPVMPCVariant(problem)
+    ctrl = LPVMPC(problem)
     ctrl.algorithm.plan_states = warm.algorithm.plan_states
     ctrl.algorithm.plan_inputs = warm.algorithm.plan_inputs
     ctrl.algorithm.used_schedule = warm.algorithm.used_schedule
@@ -125,11 +108,12 @@ def test_iterated_scheduling_converges_to_a_plan_of_the_nonlinear_model(embeddin
 
 def test_converged_ltv_iteration_is_the_sqp_solution_of_problem_1_and_exact_embedding_is_not_optimal():
     ltv, step_ltv, z, u_prev = _iterate("ltv")
-    Z_nlp, U_nlp, J_nlp = solve_problem1_with_rows(ltv.problem, ltv.last_data,
-                                                   (step_ltv.predicted_states, step_ltv.predicted_inputs))
+    qp = ltv.last_qp
+    guess = (step_ltv.predicted_states - np.concatenate([qp.origin, np.zeros(4)]), step_ltv.predicted_inputs)
+    Z_nlp, U_nlp, J_nlp = solve_problem1_with_rows(ltv.problem, qp, guess)
     # the SQP (Gauss-Newton) fixed point is the NLP's KKT point
     assert np.abs(step_ltv.predicted_inputs - U_nlp).max() < 1e-4
-    assert np.abs(step_ltv.predicted_states - Z_nlp).max() < 1e-4
+    assert np.abs(qp.to_world(Z_nlp) - step_ltv.predicted_states).max() < 1e-4
     sec, step_sec, z2, _ = _iterate("secant")
     assert np.array_equal(z, z2)
     J_ltv = step_ltv.info["objective"]
@@ -144,33 +128,35 @@ def test_trust_region_hard_bounds_the_move_from_the_schedule():
     mpc = MPCParams(embedding="secant", trust_region=r_angle, trust_region_speed=r_speed,
                     trust_region_mode="hard", obstacle_constraint="soft")
     problem, z0 = bend_problem(mpc)
-    ctrl = LPVMPCVariant(problem)
+    ctrl = LPVMPC(problem)
     res = run_closed_loop(problem, ctrl, z0, 40)
     assert res.summary["steps"] == 40  # never a crash: a failed step is recorded and falls back
     assert res.status.count("optimal") >= 30
     step = ctrl.step(40, res.states[-1], res.inputs[-1])
     assert step.status == "optimal"
-    Zs, Us = ctrl._schedule_states, ctrl._schedule_inputs
+    centre, centre_delta = ctrl.last_qp.trust_states, ctrl.last_qp.trust_inputs  # the schedule: (vx, vy, psi)
     Z, U = step.predicted_states, step.predicted_inputs
-    assert np.all(np.abs(Z[1:8, 2:4] - Zs[1:8, 2:4]) <= r_speed + TOL)
-    assert np.all(np.abs(Z[1:8, 4] - Zs[1:8, 4]) <= r_angle + TOL)
-    assert np.all(np.abs(U[:, 0] - Us[:, 0]) <= r_angle + TOL)
+    assert np.all(np.abs(Z[1:8, 2:4] - centre[1:8, 0:2]) <= r_speed + TOL)
+    assert np.all(np.abs(Z[1:8, 4] - centre[1:8, 2]) <= r_angle + TOL)
+    assert np.all(np.abs(U[:, 0] - centre_delta) <= r_angle + TOL)
+    # and the box binds somewhere: without it the plan moves further from the schedule
+    assert max(np.abs(Z[1:8, 4] - centre[1:8, 2]).max(), np.abs(U[:, 0] - centre_delta).max()) > 0.5 * r_angle
 
 
 def test_soft_trust_region_reports_its_slack_and_tightens_the_plan():
     base = MPCParams(embedding="secant", obstacle_constraint="soft")
     problem, z0 = bend_problem(base)
-    free = LPVMPCVariant(problem)
+    free = LPVMPC(problem)
     z, u_prev = drive_to(free, problem, z0, 30)
-    plain = LPVMPCVariant(problem)
-    tight = LPVMPCVariant(ControlProblem(**{**problem.__dict__, "mpc": base.with_(trust_region=1e-3)}))
+    plain = LPVMPC(problem)
+    tight = LPVMPC(ControlProblem(**{**problem.__dict__, "mpc": base.with_(trust_region=1e-3)}))
     for c in (plain, tight):
         c.algorithm.plan_states = free.algorithm.plan_states
         c.algorithm.plan_inputs = free.algorithm.plan_inputs
         c.algorithm.used_schedule = free.algorithm.used_schedule
     a, b = plain.step(30, z, u_prev), tight.step(30, z, u_prev)
     assert b.info["trust_region_violation"] >= 0.0 and "trust_region_violation" not in a.info
-    move = lambda ctrl, s: np.abs(s.predicted_inputs[:, 0] - ctrl._schedule_inputs[:, 0]).max()  # noqa: E731
+    move = lambda ctrl, s: np.abs(s.predicted_inputs[:, 0] - ctrl.last_qp.trust_inputs).max()  # noqa: E731
     assert move(tight, b) <= move(plain, a) + 1e-9
 
 
@@ -185,9 +171,8 @@ def test_soft_trust_region_reports_its_slack_and_tightens_the_plan():
     ("trust_region_weight", math.inf, "trust_region_weight"),
 ])
 def test_bad_options_name_the_field(field, value, match):
-    mpc = MPCParams().with_(**{field: value, "embedding": "secant" if field != "embedding" else value})
-    with pytest.raises(ValueError, match=match):
-        LPVMPCVariant(bend_problem(mpc)[0])
+    with pytest.raises(ParameterError, match=match):
+        MPCParams().with_(**{field: value, "embedding": "secant" if field != "embedding" else value})
 
 
 def _scenario(controller: str) -> str:
@@ -214,7 +199,7 @@ def test_scenario_selects_the_options_and_rejects_bad_values():
     assert (sc.mpc.embedding, sc.mpc.scheduling_iterations, sc.mpc.trust_region) == ("ltv", 3, 0.05)
     assert sc.mpc.path_margin is True
     assert sc.mpc.trust_region_mode == "hard" and sc.mpc.schedule_source == "rollout"
-    assert isinstance(make_controller("lpvmpc", sc.control_problem()), LPVMPCVariant)
+    assert type(make_controller("lpvmpc", sc.control_problem())) is LPVMPC
     for text, field in (('embedding = "exact"', "controller.embedding"),
                         ("scheduling_iterations = 2.5", "controller.scheduling_iterations"),
                         ("trust_region = -1.0", "controller.trust_region")):
@@ -225,17 +210,17 @@ def test_scenario_selects_the_options_and_rejects_bad_values():
 def test_a_failed_qp_inside_the_iteration_keeps_the_last_good_plan(monkeypatch):
     mpc = MPCParams(embedding="ltv", scheduling_iterations=3, scheduling_tolerance=1e-9)
     problem, z0 = bend_problem(mpc, obstacle=False)
-    ctrl = LPVMPCVariant(problem)
+    ctrl = LPVMPC(problem)
     calls = {"n": 0}
-    original = LPVMPC.solve_qp
+    original = ctrl.backend.solve
 
-    def flaky(self, data):
+    def flaky(qp):
         calls["n"] += 1
         if calls["n"] == 2:
             raise cp.SolverError("simulated failure")
-        return original(self, data)
+        return original(qp)
 
-    monkeypatch.setattr(LPVMPC, "solve_qp", flaky)
+    monkeypatch.setattr(ctrl.backend, "solve", flaky)
     step = ctrl.step(0, z0, np.zeros(2))
     assert calls["n"] == 2
     assert step.status == "optimal" and step.info["scheduling_iterations"] == 2
@@ -259,36 +244,23 @@ def test_paper_obstacle_hard_secant_is_feasible_clears_and_costs_within_5_percen
     assert res.summary["steering"]["peak_abs_delta_rad"] < sc.mpc.delta_max  # no chattering to the limit
 
 
-@pytest.mark.parametrize("changes", [
-    {"embedding": "secant"},
-    {"embedding": "ltv", "scheduling_iterations": 3},
-    {"embedding": "secant", "trust_region": 0.05, "obstacle_constraint": "hard"},
-])
-def test_fast_path_solves_the_same_variant_qp(changes):
-    from mpcbook.controllers.lpvmpc_variants import make_fast_variant
-
-    mpc = MPCParams(**changes)
-    problem, z0 = bend_problem(mpc)
-    readable = run_closed_loop(problem, LPVMPCVariant(problem), z0, 50)
-    fast = run_closed_loop(problem, make_fast_variant(problem), z0, 50)
-    assert fast.status == readable.status
-    assert np.max(np.abs(fast.inputs - readable.inputs)) < 1e-5
-    assert np.max(np.abs(fast.states - readable.states)) < 1e-5
-
-
 def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation():
     mpc = MPCParams(embedding="secant", obstacle_constraint="hard")
     problem, z0 = bend_problem(mpc)
-    ctrl = LPVMPCVariant(problem)
+    ctrl = LPVMPC(problem)
     z, u_prev = drive_to(ctrl, problem, z0, 30)
-    data = ctrl.algorithm.data(30, z, u_prev)
+    alg = Algorithm1(with_mpc(problem, path_margin=True))
+    alg.plan_states, alg.plan_inputs = ctrl.algorithm.plan_states, ctrl.algorithm.plan_inputs
+    alg.used_schedule = ctrl.algorithm.used_schedule
+    schedule = alg.schedule(30, z, u_prev)
+    rows = alg.rows(30, schedule)
+    moved = alg.stage_qp(30, z, u_prev, schedule, rows)
+    data = Algorithm1(problem).stage_qp(30, z, u_prev, schedule, rows)  # the same QP without the margin
     assert data.obs_active.any()
-    states, inputs = ctrl._first_schedule(data)
-    data = ctrl._models(data, states, inputs)
-    moved = ctrl._with_path_margin(data, states, inputs)
+    states, inputs = schedule.states, schedule.inputs
     shift = (moved.obs_c - data.obs_c) / np.hypot(data.obs_a, data.obs_b).clip(1e-12)
     assert np.all(shift[~data.obs_active] == 0.0)
-    z1 = data.A[0] @ z + data.B[0] @ inputs[0] + data.c[0]  # step 1: fixed by the measurement
+    z1 = data.A[0] @ data.z0 + data.B[0] @ inputs[0] + data.c[0]  # step 1: fixed by the measurement
     row_1 = moved.obs_a[:, 0] * z1[0] + moved.obs_b[:, 0] * z1[1] - moved.obs_c[:, 0]
     assert np.all(row_1[data.obs_active[:, 0]] >= -1e-12)
     for i in np.flatnonzero(data.obs_active[0, 1:]) + 1:  # step i + 1: intervals i and i + 1
@@ -316,14 +288,14 @@ def test_closed_loop_cost_by_hand_and_bad_shapes():
 
     from mpcbook.comparison import closed_loop_cost
 
-    mpc = MPCParams(Q=(1, 2, 0, 0, 0, 0), R=(3, 0), P=(10, 0, 0, 0, 0, 0))
+    mpc = MPCParams(Q=(1, 2, 0, 0, 0, 0), R=(3, 0.5), P=(10, 0, 0, 0, 0, 0))
     states = np.zeros((3, 6))
     states[:, 0] = [1.0, 2.0, 3.0]
     states[1, 1] = 1.0
     inputs = np.array([[1.0, 5.0], [2.0, 0.0]])
     run = SimpleNamespace(states=states, inputs=inputs, reference=np.zeros((3, 6)))
-    # k = 0: 1*1 + 3*1; k = 1: 1*4 + 2*1 + 3*4; terminal: 10*9
-    assert closed_loop_cost(run, mpc) == pytest.approx(4.0 + 18.0 + 90.0, rel=1e-15)
+    # k = 0: 1*1 + 3*1 + 0.5*25; k = 1: 1*4 + 2*1 + 3*4; terminal: 10*9
+    assert closed_loop_cost(run, mpc) == pytest.approx(16.5 + 18.0 + 90.0, rel=1e-15)
     with pytest.raises(ValueError, match="K \\+ 1 states"):
         closed_loop_cost(SimpleNamespace(states=states, inputs=np.zeros((3, 2)), reference=states), mpc)
 

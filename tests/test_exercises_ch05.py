@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mpcbook.controllers.qp_by_hand import HandQP
-from mpcbook.controllers.scheduling import schedule_from_plan, shifted_plan
+from mpcbook.controllers.algorithm1 import Algorithm1, schedule_from_plan, shifted_plan
+from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.exercises import (
     CHECKS,
     ExerciseFailure,
@@ -37,12 +37,12 @@ def test_package_schedule_passes():
 
 
 def test_rate_rows_match_the_hand_built_qp():
-    """The solution's rows are the rate block the hand-built QP assembles."""
+    """The solution's rows are the rate block the hand-built sparse QP assembles."""
     problem = load_scenario("paper-rt").control_problem()
-    qp = HandQP(problem)
+    qp = SparseQP(Algorithm1(problem).layout)
     N = problem.mpc.horizon
     rows = slice(qp.r_rate, qp.r_rate + 2 * N)
-    cols = slice(qp.iu(0), qp.iu(0) + 2 * N)
+    cols = slice(6 * (N + 1), 6 * (N + 1) + 2 * N)  # u_0 .. u_{N-1} follow z_0 .. z_N
     A = qp.A_pattern.copy()
     A.data = np.empty_like(qp._values)
     A.data[qp.order] = qp._values  # the constant entries (the rate block has no parameters)

@@ -13,7 +13,7 @@ from mpcbook.exercises import (
 )
 from mpcbook.exercises.solutions import ch02
 from mpcbook.exercises.solutions import ch08 as solution
-from mpcbook.lpv_variants import continuous_model
+from mpcbook.prediction import continuous_model
 
 
 def test_checks_are_listed():

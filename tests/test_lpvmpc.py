@@ -10,16 +10,25 @@ import numpy as np
 import pytest
 
 from mpcbook.constraints import Obstacle, lateral_error, obstacle_clearance, tangent_halfspace
+from mpcbook.controllers import make_controller
+from mpcbook.controllers.algorithm1 import (
+    Algorithm1,
+    Schedule,
+    chord_margin,
+    initial_schedule,
+    schedule_from_plan,
+    shifted_plan,
+)
+from mpcbook.controllers.backends import CvxpyBackend
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
-from mpcbook.controllers.scheduling import Algorithm1, chord_margin, initial_schedule, schedule_from_plan, shifted_plan
 from mpcbook.lpv import discrete_matrices
-from mpcbook.params import MPCParams
+from mpcbook.params import MPCParams, ParameterError
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
 from mpcbook.simulate import run_closed_loop
 
-TOL = 1e-4  # constraints must hold to this (issue 3)
+TOL = 1e-4  # constraints must hold to this
 
 
 def straight_problem(obstacles=(), mpc=None, length=80.0, speed=12.0, width_right=2.0, width_left=3.0):
@@ -42,13 +51,18 @@ def start_state(problem):
     return np.array([r[0], r[1], r[2], 0.0, r[4], 0.0])
 
 
+def with_mpc(problem, **changes):
+    return ControlProblem(**{**problem.__dict__, "mpc": problem.mpc.with_(**changes)})
+
+
 def check_solution_feasible(ctrl: LPVMPC, data, states, inputs, tol=TOL):
-    """Every line of Problem 2 holds for a returned plan."""
+    """Every line of Problem 2 holds for a returned plan (world coordinates; ``data`` is centred)."""
     mpc, N = ctrl.problem.mpc, ctrl.problem.mpc.horizon
-    Z, U = states, inputs
+    Z, U = np.array(states), inputs
+    Z[:, :2] -= data.origin
     assert np.abs(Z[0] - data.z0).max() < tol  # (14c)
     for i in range(N):  # (14b)
-        assert np.abs(Z[i + 1] - data.A[i] @ Z[i] - data.B[i] @ U[i]).max() < tol
+        assert np.abs(Z[i + 1] - data.A[i] @ Z[i] - data.B[i] @ U[i] - data.c[i]).max() < tol
     assert np.all(U >= mpc.input_lower - tol) and np.all(U <= mpc.input_upper + tol)  # (14e)
     dU = np.diff(np.vstack([data.u_prev, U]), axis=0)
     assert np.all(np.abs(dU) <= mpc.input_rate + tol)  # Sec. IV rates
@@ -67,15 +81,16 @@ def test_problem_is_dpp(formulation, mode, n_obs):
     problem = straight_problem(mpc=MPCParams(obstacle_constraint=mode))
     obs = [on_road_obstacle(problem, 40 + 20 * j) for j in range(n_obs)]
     problem = straight_problem(obs, mpc=MPCParams(obstacle_constraint=mode))
-    ctrl = LPVMPC(problem, formulation=formulation)
-    assert ctrl.qp.is_dpp()
-    assert ctrl.qp.is_qp()
-    ctrl.set_parameters(ctrl.algorithm.data(0, start_state(problem), np.zeros(2)))
+    algorithm = Algorithm1(problem)
+    backend = CvxpyBackend(algorithm.layout, formulation=formulation)
+    assert backend.problem.is_dpp()
+    assert backend.problem.is_qp()
+    backend.set_parameters(algorithm.data(0, start_state(problem), np.zeros(2)))
     with warnings.catch_warnings():  # CVXPY warns when its QP path finds the problem not DPP
         warnings.simplefilter("error")
-        ctrl.qp.get_problem_data(cp.OSQP)
-    assert ctrl.z.shape == (6, problem.mpc.horizon + 1) and ctrl.u.shape == (2, problem.mpc.horizon)
-    assert (ctrl.s is not None) == (mode == "soft" and n_obs > 0)
+        backend.problem.get_problem_data(cp.OSQP)
+    assert backend.z.shape == (6, problem.mpc.horizon + 1) and backend.u.shape == (2, problem.mpc.horizon)
+    assert (backend.s is not None) == (mode == "soft" and n_obs > 0)
 
 
 def test_lean_form_canonicalises_to_the_hand_sized_qp():
@@ -83,10 +98,11 @@ def test_lean_form_canonicalises_to_the_hand_sized_qp():
     problem = straight_problem([Obstacle(30.0, 9.0, 1.0)])
     N = problem.mpc.horizon
     sizes = {}
+    algorithm = Algorithm1(problem)
     for form in ("lean", "literal"):
-        ctrl = LPVMPC(problem, formulation=form)
-        ctrl.set_parameters(ctrl.algorithm.data(0, start_state(problem), np.zeros(2)))
-        data, _, _ = ctrl.qp.get_problem_data(cp.OSQP)
+        backend = CvxpyBackend(algorithm.layout, formulation=form)
+        backend.set_parameters(algorithm.data(0, start_state(problem), np.zeros(2)))
+        data, _, _ = backend.problem.get_problem_data(cp.OSQP)
         sizes[form] = data["P"].shape[0]
     assert sizes["lean"] == 6 * (N + 1) + 2 * N + N  # z, u, one slack per step
     assert sizes["literal"] > sizes["lean"]
@@ -106,13 +122,13 @@ def test_canonicalised_once_at_construction(monkeypatch, solver):
     monkeypatch.setattr(cp.Problem, "_construct_chain", counting)
     ctrl = LPVMPC(problem, solver=solver)
     assert len(calls) == 1
-    param_prog = ctrl.qp._cache.param_prog
+    param_prog = ctrl.backend.problem._cache.param_prog
     out = ctrl.step(0, start_state(problem), np.zeros(2))
     for k in range(1, 6):
         assert out.status == "optimal"
         out = ctrl.step(k, out.predicted_states[1], out.u)
     assert len(calls) == 1
-    assert ctrl.qp._cache.param_prog is param_prog
+    assert ctrl.backend.problem._cache.param_prog is param_prog
 
 
 # ---------------------------------------------------------------------------- one QP
@@ -124,18 +140,18 @@ def test_solution_satisfies_problem_2_and_solvers_agree():
     osqp_ctrl = LPVMPC(problem)
     # (the literal form is compared through Clarabel: OSQP, first order, reaches only its
     # eps-level accuracy there when its polishing fails on the helper variables)
-    others = [(LPVMPC(problem, solver="clarabel"), 1e-6),
-              (LPVMPC(problem, formulation="literal", solver="clarabel"), 1e-6)]
+    layout = osqp_ctrl.algorithm.layout
+    others = [(CvxpyBackend(layout, "clarabel"), 1e-6), (CvxpyBackend(layout, "clarabel", "literal"), 1e-6)]
     seen_active = False
     for k in range(10):
         out = osqp_ctrl.step(k, z, u)
-        data = osqp_ctrl.last_data
+        data = osqp_ctrl.last_qp
         assert out.status == "optimal"
         check_solution_feasible(osqp_ctrl, data, out.predicted_states, out.predicted_inputs)
         for other, tol in others:
-            res = other.solve_qp(data)
+            res = other.solve(data)
             assert res.status == "optimal"
-            assert np.abs(res.states - out.predicted_states).max() < tol
+            assert np.abs(data.to_world(res.states) - out.predicted_states).max() < tol
             assert np.abs(res.inputs - out.predicted_inputs).max() < tol
             assert abs(res.info["objective"] - out.info["objective"]) < tol * max(1.0, out.info["objective"])
         seen_active |= bool(data.obs_active.any())
@@ -156,7 +172,7 @@ def test_objective_is_problem_2_cost():
 
 # ---------------------------------------------------------------------------- Algorithm 1
 def test_schedule_k0_frozen_then_shifted_from_plan():
-    problem = straight_problem(mpc=MPCParams().with_(extra={"schedule_relaxation": 0.0}))
+    problem = straight_problem(mpc=MPCParams(schedule_relaxation=0.0))
     algo = Algorithm1(problem)
     N = problem.mpc.horizon
     z0 = np.array([0.0, 0.0, 11.0, 0.2, 0.29, 0.01])
@@ -175,8 +191,8 @@ def test_schedule_k0_frozen_then_shifted_from_plan():
 
 
 def test_schedule_relaxation_averages_previous_schedule():
-    problem = straight_problem()
-    algo = Algorithm1(problem, schedule_relaxation=0.5)
+    problem = straight_problem(mpc=MPCParams(schedule_relaxation=0.5))
+    algo = Algorithm1(problem)
     N = problem.mpc.horizon
     z0 = start_state(problem)
     d0 = algo.data(0, z0, np.zeros(2))
@@ -187,30 +203,16 @@ def test_schedule_relaxation_averages_previous_schedule():
     d1 = algo.data(1, states[1], inputs[0])
     plan = schedule_from_plan(*shifted_plan(states, inputs), problem.mpc.vx_min)
     assert np.allclose(d1.schedule, 0.5 * d0.schedule + 0.5 * plan)  # d0 is constant, so its shift equals it
-    with pytest.raises(ValueError, match="schedule_relaxation"):
-        Algorithm1(problem, schedule_relaxation=1.0)
-
-
-def test_batched_euler_matrices_equal_lpv_module():
-    from mpcbook.controllers.scheduling import euler_matrices
-    from mpcbook.params import VehicleParams
-
-    rng = np.random.default_rng(5)
-    sched = np.column_stack([rng.uniform(0.5, 40, 50), rng.normal(size=50), rng.uniform(-0.6, 0.6, 50),
-                             rng.uniform(-7, 7, 50)])
-    vehicle = VehicleParams(m=1500.0, l_f=1.2)
-    A, B = euler_matrices(sched, 0.05, vehicle)
-    for i, p in enumerate(sched):
-        A_ref, B_ref = discrete_matrices(p, 0.05, vehicle, method="euler")
-        assert np.abs(A[i] - A_ref).max() <= 1e-15 * max(1.0, np.abs(A_ref).max())
-        assert np.array_equal(B[i], B_ref)
+    with pytest.raises(ParameterError, match=r"schedule_relaxation: must be in \[0, 1\), got 1"):
+        MPCParams(schedule_relaxation=1.0)
 
 
 def test_road_rows_equal_road_halfspaces():
     from mpcbook.constraints import road_halfspaces
 
     problem = load_scenario("paper-obstacle").control_problem()
-    d = Algorithm1(problem).data(40, problem.reference[40], np.zeros(2))
+    algo = Algorithm1(problem)
+    d = algo.rows(40, algo.schedule(40, problem.reference[40], np.zeros(2)))  # world coordinates
     ref = problem.window(40)
     for i in range(problem.mpc.horizon):
         G, h = road_halfspaces(ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 4], problem.width_right, problem.width_left)
@@ -234,7 +236,7 @@ def test_obstacle_rows_activation_and_inactive_rows():
     far = on_road_obstacle(problem, 100)  # far beyond the horizon
     problem = straight_problem([near, far])
     algo = Algorithm1(problem)
-    d = algo.data(0, start_state(problem), np.zeros(2))
+    d = algo.rows(0, algo.schedule(0, start_state(problem), np.zeros(2)))  # world coordinates
     ref = problem.window(0)
     inside = np.hypot(ref[1:, 0] - near.x, ref[1:, 1] - near.y) < near.radius
     assert np.array_equal(d.obs_active[0], inside) and inside.any()
@@ -251,8 +253,13 @@ def test_obstacle_rows_activation_and_inactive_rows():
     plan = np.tile(start_state(problem), (N + 1, 1))
     plan[:, :2] = np.array([near.x, near.y]) + np.array([0.0, 2.0])
     algo.accept(plan, np.zeros((N, 2)))
-    d2 = algo.data(1, plan[1], np.zeros(2))
+    schedule = algo.schedule(1, plan[1], np.zeros(2))
+    world = algo.rows(1, schedule)
+    d2 = algo.stage_qp(1, plan[1], np.zeros(2), schedule, world)
     assert d2.obs_active[0].all()
+    # the centred QP's rows are the world rows moved with the origin: the same half-spaces
+    np.testing.assert_allclose(d2.obs_c, world.obs_c - world.obs_a * plan[1, 0] - world.obs_b * plan[1, 1],
+                               rtol=1e-12, atol=1e-12)
 
 
 def test_chord_margin_keeps_chords_out_of_the_disc():
@@ -284,7 +291,7 @@ def _rows_step_by_step(alg, z_ref, schedule, scheduled_xy):
             on = math.hypot(z_ref[i, 0] - ob.x, z_ref[i, 1] - ob.y) < ob.radius + alg.margin
             if scheduled_xy is not None:
                 on = on or math.hypot(scheduled_xy[i, 0] - ob.x, scheduled_xy[i, 1] - ob.y) <= (
-                    ob.radius + margin + alg.activation_band + L)
+                    ob.radius + margin + mpc.activation_band + L)
             rows.append((i, margin, on))
         direction = alg.blocked[j]
         if direction is not None:
@@ -306,7 +313,7 @@ def _rows_step_by_step(alg, z_ref, schedule, scheduled_xy):
                                   "tests/scenarios/blocked-road.toml"])
 @pytest.mark.parametrize("sampling_margin", [True, False])
 def test_obstacle_rows_equal_the_step_by_step_rules(name, sampling_margin):
-    """The vectorised rows of Algorithm1.obstacle_rows equal the rules applied one step at a time."""
+    """The vectorised rows of Algorithm1.rows equal the rules applied one step at a time."""
     sc = load_scenario(name)
     problem = sc.control_problem(sc.mpc.with_(sampling_margin=sampling_margin))
     alg = Algorithm1(problem)
@@ -321,7 +328,9 @@ def test_obstacle_rows_equal_the_step_by_step_rules(name, sampling_margin):
             schedule[:, 0] = np.maximum(schedule[:, 0], problem.mpc.vx_min)
             plan_xy = z_ref[:, :2] + rng.normal(0, 1.5, (N + 1, 2))  # a plan that lags, leads or swerves
             for xy in (None, plan_xy):
-                got = alg.obstacle_rows(z_ref, schedule, xy)
+                alg.plan_states = None if xy is None else np.column_stack([xy, np.zeros((N + 1, 4))])
+                rows = alg.rows(k, Schedule(p=schedule, states=None, inputs=None))
+                got = (rows.obs_a, rows.obs_b, rows.obs_c, rows.obs_active)
                 want = _rows_step_by_step(alg, z_ref, schedule, xy)
                 assert np.array_equal(got[3], want[3])
                 for g, w in zip(got[:3], want[:3], strict=True):
@@ -358,11 +367,12 @@ def test_solver_exception_and_bad_state_are_recorded(monkeypatch):
         raise cp.SolverError("injected failure")
 
     # OSQP fails alone: the same data is re-solved by the Clarabel backup
-    monkeypatch.setattr(ctrl.qp, "solve", boom)
+    monkeypatch.setattr(ctrl.backend.problem, "solve", boom)
     rescued = ctrl.step(1, first.predicted_states[1], first.u)
-    assert rescued.status == "optimal" and rescued.info["backup_solver"] == "clarabel"
-    reference = LPVMPC(problem, solver="clarabel").solve_qp(ctrl.last_data)
-    assert np.abs(rescued.predicted_states - reference.states).max() < 1e-9
+    assert rescued.status == "optimal" and rescued.info["backup_solver"] == "cvxpy-clarabel"
+    qp = ctrl.last_qp
+    reference = CvxpyBackend(ctrl.algorithm.layout, "clarabel").solve(qp)
+    assert np.abs(rescued.predicted_states - qp.to_world(reference.states)).max() < 1e-9
     ctrl.algorithm.accept(first.predicted_states, first.predicted_inputs)  # as if step 1 had not happened
     # every solver fails: recorded, fallback input
     monkeypatch.setattr(cp.Problem, "solve", boom)
@@ -379,14 +389,16 @@ def test_solver_exception_and_bad_state_are_recorded(monkeypatch):
 
 def test_bad_options_name_the_field():
     problem = straight_problem()
-    with pytest.raises(ValueError, match="solver"):
+    with pytest.raises(ValueError, match="solver: must be one of 'osqp', 'clarabel', 'osqp-sparse'"):
         LPVMPC(problem, solver="gurobi")
-    with pytest.raises(ValueError, match="formulation"):
-        LPVMPC(problem, formulation="pretty")
-    with pytest.raises(ValueError, match="obstacle_constraint"):
-        LPVMPC(straight_problem(mpc=MPCParams(obstacle_constraint="firm")))
-    with pytest.raises(ValueError, match="activation_band"):
-        LPVMPC(problem, activation_band=-1.0)
+    with pytest.raises(ValueError, match="formulation: must be one of"):
+        CvxpyBackend(Algorithm1(problem).layout, formulation="pretty")
+    with pytest.raises(ParameterError, match="obstacle_constraint: must be one of 'soft', 'hard', got 'firm'"):
+        MPCParams(obstacle_constraint="firm")
+    with pytest.raises(ParameterError, match="activation_band: must be >= 0, got -1"):
+        problem.mpc.with_(activation_band=-1.0)
+    with pytest.raises(ParameterError, match="initial_schedule: must be one of 'frozen', 'reference'"):
+        MPCParams(initial_schedule="zero")
 
 
 # ---------------------------------------------------------------------------- closed loops
@@ -394,8 +406,8 @@ def _run(name, solver="osqp", **mpc_changes):
     sc = load_scenario(name)
     mpc = sc.mpc.with_(**mpc_changes) if mpc_changes else sc.mpc
     problem = sc.control_problem(mpc)
-    return problem, run_closed_loop(problem, LPVMPC(problem, solver=solver), sc.initial_state, sc.steps,
-                                    scenario=sc.name)
+    return problem, run_closed_loop(problem, make_controller("lpvmpc", problem, solver=solver), sc.initial_state,
+                                    sc.steps, scenario=sc.name)
 
 
 @pytest.fixture(scope="module")
@@ -440,8 +452,8 @@ def test_paper_obstacle_steering_does_not_chatter(obstacle_runs):
     assert longest_swing(U[:, 0]) <= 2  # measured: 2 (one overshoot on entering the manoeuvre)
     assert max(info["max_slack"] for info in res.infos) <= 1e-6  # the exact penalty keeps s = 0
     # the same scenario with Algorithm 1 as written (no schedule relaxation) does chatter
-    chatter = run_closed_loop(problem, LPVMPC(problem, schedule_relaxation=0.0, reference_retry=False),
-                              res.states[0], 90)
+    paper = with_mpc(problem, schedule_relaxation=0.0, reference_retry=False)
+    chatter = run_closed_loop(paper, LPVMPC(paper), res.states[0], 90)
     assert longest_swing(chatter.inputs[:, 0]) >= 4
     assert max(info["max_slack"] for info in chatter.infos) > 0.1
 
@@ -464,7 +476,7 @@ def test_clarabel_gives_the_same_trajectory(obstacle_runs):
     _, a = obstacle_runs["osqp"]
     _, b = obstacle_runs["clarabel"]
     assert b.summary["failures"] == 0
-    assert np.hypot(*(a.states[:, :2] - b.states[:, :2]).T).max() <= 1e-2
+    assert np.hypot(*(a.states[:, :2] - b.states[:, :2]).T).max() <= 1e-6  # measured 2e-9 m
 
 
 @pytest.mark.slow
@@ -472,8 +484,8 @@ def test_hard_tangent_as_written_fails_and_the_fallback_handles_it():
     """The paper as written (hard eq. 8, Algorithm 1 without relaxation) goes infeasible here."""
     sc = load_scenario("paper-obstacle")
     problem = sc.control_problem(sc.mpc.with_(obstacle_constraint="hard"))
-    ctrl = LPVMPC(problem, schedule_relaxation=0.0, reference_retry=False)
-    res = run_closed_loop(problem, ctrl, sc.initial_state, 90)
+    paper = with_mpc(problem, schedule_relaxation=0.0, reference_retry=False)
+    res = run_closed_loop(paper, LPVMPC(paper), sc.initial_state, 90)
     assert "infeasible" in res.status
     assert len(res.status) >= 80  # ran on without a crash (the plant may stop once the car leaves the road)
     m = problem.mpc
@@ -492,7 +504,8 @@ def test_long_horizon_retry_on_reference_schedule():
     """N = 32 on the paper's road: plans' far headings wander and the QP goes infeasible; the retry fixes it."""
     sc = load_scenario("paper-obstacle")
     problem = sc.control_problem(sc.mpc.with_(horizon=32))
-    without = run_closed_loop(problem, LPVMPC(problem, reference_retry=False), sc.initial_state, 70)
+    no_retry = with_mpc(problem, reference_retry=False)
+    without = run_closed_loop(no_retry, LPVMPC(no_retry), sc.initial_state, 70)
     with_retry = run_closed_loop(problem, LPVMPC(problem), sc.initial_state, 70)
     assert without.status.count("infeasible") >= 10  # measured: infeasible from k = 41 on
     assert with_retry.summary["failures"] == 0
@@ -503,12 +516,10 @@ def test_initial_schedule_from_reference():
     problem = load_scenario("paper-obstacle").control_problem()
     z0 = problem.reference[0].copy()
     frozen = Algorithm1(problem).data(0, z0, np.zeros(2))
-    from_ref = Algorithm1(problem, initial="reference").data(0, z0, np.zeros(2))
+    from_ref = Algorithm1(with_mpc(problem, initial_schedule="reference")).data(0, z0, np.zeros(2))
     assert np.allclose(frozen.schedule, frozen.schedule[0])  # Algorithm 1, line 1
     assert np.allclose(from_ref.schedule[1:, 3], problem.reference[1:problem.mpc.horizon, 4])
     assert np.allclose(from_ref.schedule[0], [z0[2], z0[3], 0.0, z0[4]])
-    with pytest.raises(ValueError, match="initial_schedule"):
-        Algorithm1(problem, initial="zero")
 
 
 
@@ -519,7 +530,7 @@ def test_blocked_road_uses_the_rear_tangent():
     problem = straight_problem([blocker], width_right=1.0, width_left=1.0)
     algo = Algorithm1(problem)
     assert algo.blocked[0] is not None and algo.sides == (1,)
-    d = algo.data(0, start_state(problem), np.zeros(2))
+    d = algo.rows(0, algo.schedule(0, start_state(problem), np.zeros(2)))  # world coordinates
     assert d.obs_active[0].all()
     t = algo.blocked[0]
     assert np.allclose(d.obs_a[0], -t[0]) and np.allclose(d.obs_b[0], -t[1])

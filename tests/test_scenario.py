@@ -102,7 +102,7 @@ def _mutations():
         ("unreadable TOML", lambda t: t.replace("[road]", "[road"), "toml"),
         ("coincident points", lambda t: t.replace("x = [0.00, 0.50", "x = [0.00, 0.00"), "road.x"),
         ("negative margin", lambda t: t + "[controller]\nsafety_margin = -0.1\n", "controller.safety_margin"),
-        ("R zero", lambda t: t + "[controller]\nR = [0.0, 0.1]\n", "controller.R"),
+        ("R zero", lambda t: t + "[controller]\nR = [0.0, 0.1]\n", "controller.R[0]"),
     ]
 
 
@@ -200,13 +200,13 @@ def test_auto_embedding_keeps_the_paper_where_it_is_stable_and_switches_where_no
     assert forced.mpc.embedding == "paper" and forced.note is None
 
 
-def test_lpvmpc_extra_options_are_validated_and_stored(tmp_path):
+def test_lpvmpc_options_are_validated_and_stored(tmp_path):
     from mpcbook.scenario import parse_scenario
 
     sc = parse_scenario(_straight_doc(12.0, 0.6, schedule_relaxation=0.0, reference_retry=False,
                                       activation_band=0.5, initial_schedule="reference"), "x.toml")
-    assert sc.mpc.extra == {"schedule_relaxation": 0.0, "reference_retry": False, "activation_band": 0.5,
-                            "initial_schedule": "reference"}
+    assert (sc.mpc.schedule_relaxation, sc.mpc.reference_retry, sc.mpc.activation_band,
+            sc.mpc.initial_schedule) == (0.0, False, 0.5, "reference")
     for key, bad in (("schedule_relaxation", 1.0), ("reference_retry", 1), ("activation_band", -1.0),
                      ("initial_schedule", "warm")):
         with pytest.raises(ScenarioError) as err:

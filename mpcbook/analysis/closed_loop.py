@@ -49,7 +49,7 @@ def algorithm1_gains(vx: float, mpc: MPCParams, params: VehicleParams | None = N
     ----------
     relaxation : float
         Weight ``w`` in ``[0, 1)`` of the previous schedule, as the package's LPVMPC
-        option ``schedule_relaxation`` (:mod:`mpcbook.controllers.scheduling`):
+        option ``schedule_relaxation`` (:mod:`mpcbook.controllers.algorithm1`):
         ``s_{k+1} = w shift(s_k) + (1 - w) psi_{1..N|k}``, where ``shift`` drops the first
         entry and repeats the last. ``0`` is Algorithm 1 as the paper writes it.
 

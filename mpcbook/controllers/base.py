@@ -16,10 +16,16 @@ import numpy as np
 from ..constraints import Obstacle
 from ..params import MPCParams, VehicleParams
 
-__all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES"]
+__all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "admissible_input",
+           "fallback_input"]
 
-#: Per-step statuses written to ``result.json`` (CONTRACT.md).
+#: Per-step statuses written to ``result.json`` (docs/reference.md).
 STATUSES = ("optimal", "optimal_inaccurate", "infeasible", "solver_error", "fallback")
+#: Statuses of a solve whose solution a controller applies.
+SOLVED = ("optimal", "optimal_inaccurate")
+#: The LPVMPC's backends by ``solver`` name (:mod:`mpcbook.controllers.backends`): the readable CVXPY
+#: problem with OSQP (default) or Clarabel, and the hand-assembled sparse QP on a persistent OSQP.
+LPVMPC_SOLVERS = ("osqp", "clarabel", "osqp-sparse")
 
 
 @dataclass(frozen=True)
@@ -94,3 +100,39 @@ class Controller(Protocol):
         """Input for sample ``k`` given the measured state ``z`` and the input applied at
         ``k - 1`` (``u_prev``; zero at ``k = 0``) for the rate limits of Sec. IV."""
         ...
+
+
+def admissible_input(u: np.ndarray, u_prev: np.ndarray, mpc: MPCParams) -> np.ndarray:
+    """Clip ``u`` to the input bounds (Table II) and the rate limits around ``u_prev`` (Sec. IV).
+
+    Parameters
+    ----------
+    u : numpy.ndarray, shape (2,)
+        Input ``[delta, a]`` (rad, m/s^2); a non-finite entry is replaced by 0 before clipping.
+    u_prev : numpy.ndarray, shape (2,)
+        Input applied at the previous sample.
+    mpc : MPCParams
+        Bounds and rate limits.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2,)
+        The admissible input; when ``u_prev`` lies outside the bounds, the bound wins.
+    """
+    lo = np.maximum(mpc.input_lower, u_prev - mpc.input_rate)
+    hi = np.minimum(mpc.input_upper, u_prev + mpc.input_rate)
+    lo = np.minimum(lo, mpc.input_upper)  # u_prev outside the bounds: the bound wins
+    u = np.where(np.isfinite(u), u, 0.0)
+    return np.clip(u, lo, np.maximum(lo, hi))
+
+
+def fallback_input(u_prev: np.ndarray, mpc: MPCParams) -> np.ndarray:
+    """The input when a controller has nothing better: keep the steering, brake as hard as the rate limit allows.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2,)
+        ``[delta_{k-1}, a_min]`` made admissible (:func:`admissible_input`), rad and m/s^2.
+    """
+    u_prev = np.asarray(u_prev, dtype=float)
+    return admissible_input(np.array([u_prev[0], mpc.a_min]), u_prev, mpc)

@@ -116,7 +116,7 @@ import numpy as np
 from ..constraints import free_side, road_halfspaces, side_gaps
 from ..lpv import continuous_matrices
 from ..model import dynamics, rk4_step
-from .base import ControlProblem, ControlStep
+from .base import ControlProblem, ControlStep, admissible_input
 
 __all__ = ["NMPC", "prediction_substeps", "ipopt_status", "chord_deviation", "road_parameters",
            "obstacle_parameters", "push_to_free_side", "admissible_input"]
@@ -287,14 +287,6 @@ def push_to_free_side(Zg: np.ndarray, window: np.ndarray, problem: ControlProble
             Zg[0:2, i] += (target - lateral) * n
             moved = True
     return moved
-
-
-def admissible_input(u: np.ndarray, u_prev: np.ndarray, mpc) -> np.ndarray:
-    """Clip ``u`` to the input bounds (Table II) and rate limits around ``u_prev`` (Sec. IV)."""
-    lo = np.maximum(mpc.input_lower, u_prev - mpc.input_rate)
-    hi = np.minimum(mpc.input_upper, u_prev + mpc.input_rate)
-    u = np.where(np.isfinite(u), u, 0.0)
-    return np.clip(u, lo, np.maximum(lo, hi))
 
 
 class NMPC:

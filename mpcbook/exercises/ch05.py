@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..controllers.scheduling import schedule_from_plan, shifted_plan
+from ..controllers.algorithm1 import schedule_from_plan, shifted_plan
 from ._checks import (
     CheckResult,
     ExerciseFailure,

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..comparison import closed_loop_cost
-from ..lpv_variants import continuous_model
+from ..prediction import continuous_model
 from ..model import dynamics
 from ..params import MPCParams
 from ._checks import (

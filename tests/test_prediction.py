@@ -1,4 +1,4 @@
-"""The prediction models of mpcbook.lpv_variants: exactness, first-order accuracy, discretisation."""
+"""The prediction models of mpcbook.prediction: exactness, first-order accuracy, discretisation."""
 
 import casadi as ca
 import numpy as np
@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from mpcbook.lpv import continuous_matrices, discrete_matrices, scheduling
-from mpcbook.lpv_variants import (
+from mpcbook.prediction import (
     EMBEDDINGS,
     EXACT_EMBEDDINGS,
     continuous_model,
@@ -158,13 +158,14 @@ def test_prediction_models_stack_and_clip_the_speed():
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda: continuous_model("tangent", np.ones(6), np.zeros(2)), "embedding must be one of"),
+    (lambda: continuous_model("tangent", np.ones(6), np.zeros(2)), "embedding: must be one of"),
     (lambda: continuous_model("secant", np.ones(6), np.zeros(2)), "psi_anchor"),
     (lambda: continuous_model("ltv", np.zeros(6), np.zeros(2)), r"z_bar\[2\] \(vx\)"),
     (lambda: continuous_model("paper", np.full(6, np.nan), np.zeros(2)), "must be finite"),
-    (lambda: continuous_model("paper", np.ones(5), np.zeros(2)), "6 entries"),
-    (lambda: discrete_model("paper", np.ones(6), np.zeros(2), 0.0), "ts must be"),
-    (lambda: discrete_model("paper", np.ones(6), np.zeros(2), 0.05, method="rk4"), "method must be"),
+    (lambda: continuous_model("paper", np.ones(5), np.zeros(2)), "rows of 6 states and 2 inputs"),
+    (lambda: discrete_model("paper", np.ones(6), np.zeros(2), 0.0), "ts: must be"),
+    (lambda: discrete_model("paper", np.ones(6), np.zeros(2), 0.05, method="rk4"), "method: must be one of"),
+    (lambda: continuous_matrices([0.0, 0.0, 0.0, 0.0]), r"p\[0\] \(vx\)"),
 ])
 def test_bad_input_gets_a_clear_error(call, match):
     with pytest.raises(ValueError, match=match):
@@ -190,7 +191,8 @@ def test_jacobians_match_finite_differences_at_low_speed():
 
 @pytest.mark.parametrize("name", EMBEDDINGS)
 @pytest.mark.parametrize("method", ["euler", "zoh"])
-def test_batched_models_are_the_scalar_ones(name, method):
+def test_each_row_of_a_horizon_is_the_model_of_that_row_alone(name, method):
+    """No row of a stacked horizon leaks into another (broadcasting, the batched expm)."""
     rng = np.random.default_rng(5)
     Z = np.column_stack([rng.uniform(-50, 50, (8, 2)), rng.uniform(1, 30, 8), rng.uniform(-2, 2, 8),
                          rng.uniform(-4, 4, 8), rng.uniform(-1, 1, 8)])

@@ -1,0 +1,202 @@
+"""Every backend solves the one stage-wise Problem 2: the same plan as the readable CVXPY problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import clarabel
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mpcbook.controllers import make_controller
+from mpcbook.controllers.algorithm1 import Algorithm1
+from mpcbook.controllers.backends import BACKENDS, CvxpyBackend, SparseOSQPBackend, make_backend
+from mpcbook.controllers.backends.osqp_sparse import SparseQP
+from mpcbook.controllers.base import ControlProblem
+from mpcbook.controllers.lpvmpc import LPVMPC
+from mpcbook.params import MPCParams
+from mpcbook.reference import kinematic_reference
+from mpcbook.scenario import load_scenario
+from mpcbook.simulate import run_closed_loop
+
+SUITE = sorted(str(p) for p in (Path(__file__).parent / "scenarios").glob("*.toml"))
+
+
+def solve_with_clarabel(P, q, A, l, u):
+    """``min 1/2 x'Px + q'x, l <= Ax <= u`` with Clarabel's own API (equalities as a zero cone)."""
+    P = sp.triu(P, format="csc")
+    eq = np.isclose(l, u, rtol=0.0, atol=0.0)
+    up = ~eq & np.isfinite(u)
+    lo = ~eq & np.isfinite(l)
+    A = sp.csr_matrix(A)
+    A_cone = sp.vstack([A[eq], A[up], -A[lo]], format="csc")
+    b_cone = np.concatenate([u[eq], u[up], -l[lo]])
+    cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(int(up.sum() + lo.sum()))]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs, settings.tol_gap_rel, settings.tol_feas = 1e-10, 1e-12, 1e-10
+    sol = clarabel.DefaultSolver(P, q, A_cone, b_cone, cones, settings).solve()
+    assert str(sol.status) == "Solved", sol.status
+    return np.array(sol.x), sol.obj_val
+
+
+def replay(name, steps=120, **changes):
+    """The readable LPVMPC's QPs along its own closed loop on predicted-state feedback (fast)."""
+    sc = load_scenario(name)
+    problem = sc.control_problem(sc.mpc.with_(**changes))
+    ctrl = LPVMPC(problem)
+    z, u = sc.initial_state, np.zeros(2)
+    for k in range(steps):
+        out = ctrl.step(k, z, u)
+        yield problem, ctrl, out
+        z, u = out.predicted_states[1], out.u
+
+
+OPTION_SETS = [
+    {"obstacle_constraint": "soft"},
+    {"obstacle_constraint": "hard"},
+    {"discretization": "zoh", "heading_bound": "relative"},
+    {"embedding": "secant", "obstacle_constraint": "hard"},  # an affine term c_i
+    {"embedding": "ltv", "scheduling_iterations": 2},
+    {"trust_region": 0.05},  # soft trust region with its slack
+    {"trust_region": 0.2, "trust_region_mode": "hard"},
+]
+
+
+@pytest.mark.parametrize("changes", OPTION_SETS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_sparse_qp_solved_by_clarabel_equals_the_readable_qp(changes):
+    """The hand-assembled sparse QP, solved by Clarabel's own API, is the readable QP: same plan to 1e-6."""
+    sparse, checked, seen_active = None, 0, False
+    for problem, ctrl, out in replay("paper-obstacle", steps=75, **changes):
+        if out.status != "optimal":
+            continue
+        qp = ctrl.last_qp
+        sparse = sparse or SparseQP(ctrl.algorithm.layout)
+        x, obj = solve_with_clarabel(*sparse.matrices(qp))
+        z, u, _ = sparse.split(x)
+        assert np.abs(qp.to_world(z) - out.predicted_states).max() < 1e-6
+        assert np.abs(u - out.predicted_inputs).max() < 1e-6
+        total = obj + qp.objective_constant(ctrl.algorithm.layout)
+        assert abs(total - out.info["objective"]) < 1e-6 * max(1.0, abs(out.info["objective"]))
+        checked += 1
+        seen_active |= bool(qp.obs_active.any())
+    assert checked >= 70 and seen_active
+
+
+@pytest.mark.parametrize("changes", OPTION_SETS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_sparse_osqp_backend_gives_the_readable_plan(changes):
+    """Against the readable problem solved by Clarabel (interior point, 1e-9): OSQP through CVXPY once stops
+    at its iteration cap with "solved inaccurate" on the soft trust region (4e-5 off), so it is no reference."""
+    sparse = reference = None
+    for _, ctrl, _ in replay("paper-obstacle", steps=70, **changes):
+        layout = ctrl.algorithm.layout
+        sparse = sparse or SparseOSQPBackend(layout, ctrl.problem.mpc.solver_tolerance)
+        reference = reference or CvxpyBackend(layout, "clarabel")
+        res, want = sparse.solve(ctrl.last_qp), reference.solve(ctrl.last_qp)
+        assert res.status == want.status == "optimal"
+        assert np.abs(res.states - want.states).max() < 1e-6
+        assert np.abs(res.inputs - want.inputs).max() < 1e-6
+
+
+class Lockstep:
+    """The readable backend, with every QP it solves also solved by the other backends and compared."""
+
+    def __init__(self, readable, others):
+        self.readable, self.others, self.name = readable, others, readable.name
+        self.worst = {o.name: 0.0 for o in others}
+        self.solved = 0
+
+    def solve(self, qp):
+        ref = self.readable.solve(qp)
+        for other in self.others:
+            res = other.solve(qp)
+            assert res.status == ref.status, (other.name, res.status, ref.status)
+            if ref.status == "optimal":
+                gap = max(np.abs(res.states - ref.states).max(), np.abs(res.inputs - ref.inputs).max())
+                self.worst[other.name] = max(self.worst[other.name], gap)
+        self.solved += ref.status == "optimal"
+        return ref
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper-rt", "paper-obstacle", *SUITE])
+def test_every_backend_equals_the_readable_problem_on_every_step(name):
+    """Each backend, fed each QP of the readable closed loop, returns its plan to 1e-6 (states and inputs)."""
+    sc = load_scenario(name)
+    problem = sc.control_problem()
+    ctrl = LPVMPC(problem)
+    tol = problem.mpc.solver_tolerance
+    others = [make_backend(s, ctrl.algorithm.layout, tol) for s in BACKENDS if s != "osqp"]
+    ctrl.policy.backend = lockstep = Lockstep(ctrl.backend, others)
+    res = run_closed_loop(problem, ctrl, sc.initial_state, sc.steps, scenario=sc.name)
+    assert res.summary["failures"] == 0
+    assert lockstep.solved >= sc.steps
+    for other, gap in lockstep.worst.items():
+        assert gap < 1e-6, (other, gap)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", [s for s in BACKENDS if s != "osqp"])
+def test_closed_loop_of_every_backend_equals_the_readable_one(solver):
+    sc = load_scenario("paper-obstacle")
+    problem = sc.control_problem()
+    ref = run_closed_loop(problem, LPVMPC(problem), sc.initial_state, sc.steps)
+    other = run_closed_loop(problem, make_controller("lpvmpc", problem, solver=solver), sc.initial_state, sc.steps)
+    assert other.summary["failures"] == 0 and other.solver == solver
+    assert np.abs(other.states - ref.states).max() < 1e-6
+
+
+def test_sparse_backend_without_obstacles_and_infinite_box():
+    """Sizes and bounds for a road with no obstacle and no position box (all entries infinite)."""
+    x = np.linspace(0.0, 40.0, 61)
+    problem = ControlProblem(reference=kinematic_reference(x, 0.1 * x, 0.05), width_right=1.0, width_left=2.0,
+                             mpc=MPCParams(heading_bound="relative"))
+    readable, sparse = LPVMPC(problem), LPVMPC(problem, solver="osqp-sparse")
+    z0 = np.array([0.0, 0.0, 12.0, 0.0, 0.1, 0.0])
+    a, b = readable.step(0, z0, np.zeros(2)), sparse.step(0, z0, np.zeros(2))
+    assert sparse.backend.qp.n == 6 * 9 + 2 * 8
+    assert a.status == b.status == "optimal"
+    assert np.abs(a.predicted_states - b.predicted_states).max() < 1e-6
+
+
+def test_sparse_backend_reports_an_infeasible_qp_and_falls_back_like_the_readable_one():
+    x = np.linspace(0.0, 40.0, 61)
+    problem = ControlProblem(reference=kinematic_reference(x, 0.3 * x, 0.05), width_right=2.0, width_left=3.0,
+                             mpc=MPCParams(obstacle_constraint="hard"))
+    z = np.array([0.0, 0.0, 12.0, 0.0, float(np.arctan(0.3)), 0.0])
+    z[:2] += 10.0 * np.array([-np.sin(z[4]), np.cos(z[4])])  # 10 m off a 3 m wide left side
+    u_prev = np.array([0.1, 1.0])
+    outs = [LPVMPC(problem, solver=s).step(0, z, u_prev) for s in ("osqp", "osqp-sparse")]
+    for out in outs:
+        assert out.status == "infeasible" and out.info["fallback"]
+    assert np.array_equal(outs[0].u, outs[1].u)
+    np.testing.assert_allclose(outs[0].predicted_states, outs[1].predicted_states, rtol=0, atol=1e-12)
+
+
+def test_a_stalled_warm_start_is_restarted_cold(monkeypatch):
+    """Both OSQP backends: a warm solve that stops at the iteration cap is re-solved once from a fresh setup."""
+    qps = [ctrl.last_qp for _, ctrl, _ in replay("paper-obstacle", steps=62)]
+    layout = Algorithm1(load_scenario("paper-obstacle").control_problem()).layout
+    readable, sparse = CvxpyBackend(layout), SparseOSQPBackend(layout)
+    for qp in qps[:-1]:
+        readable.solve(qp)
+        sparse.solve(qp)
+    want = CvxpyBackend(layout, "clarabel").solve(qps[-1])
+    # sparse: the persistent solver's cap set to 1 iteration, so the warm solve stalls
+    sparse._osqp.update_settings(max_iter=1)
+    got = sparse.solve(qps[-1])
+    assert got.status == "optimal" and got.info["cold_restart"]
+    assert np.abs(got.states - want.states).max() < 1e-6
+    # readable: the warm solve capped at 1 iteration, the cold one as configured
+    original_solve = readable.problem.solve
+
+    def solve(**kwargs):
+        if kwargs.get("warm_start", True):
+            kwargs["max_iter"] = 1
+        return original_solve(**kwargs)
+
+    monkeypatch.setattr(readable.problem, "solve", solve)
+    again = readable.solve(qps[-1])
+    assert again.status == "optimal" and again.info["cold_restart"]
+    assert np.abs(again.states - want.states).max() < 1e-6

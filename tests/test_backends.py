@@ -68,7 +68,7 @@ OPTION_SETS = [
 def test_sparse_qp_solved_by_clarabel_equals_the_readable_qp(changes):
     """The hand-assembled sparse QP, solved by Clarabel's own API, is the readable QP: same plan to 1e-6."""
     sparse, checked, seen_active = None, 0, False
-    for problem, ctrl, out in replay("paper-obstacle", steps=75, **changes):
+    for _, ctrl, out in replay("paper-obstacle", steps=75, **changes):
         if out.status != "optimal":
             continue
         qp = ctrl.last_qp

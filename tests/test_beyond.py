@@ -8,11 +8,11 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
+from mpcbook.comparison import solve_problem1_with_rows
 from mpcbook.constraints import Obstacle
 from mpcbook.controllers import make_controller
-from mpcbook.controllers.base import ControlProblem
-from mpcbook.comparison import solve_problem1_with_rows
 from mpcbook.controllers.algorithm1 import Algorithm1, rollout
+from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
 from mpcbook.model import dynamics, euler_step
 from mpcbook.params import MPCParams, ParameterError

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from mpcbook.lpv import continuous_matrices, discrete_matrices, scheduling
+from mpcbook.model import dynamics
 from mpcbook.prediction import (
     EMBEDDINGS,
     EXACT_EMBEDDINGS,
@@ -16,7 +17,6 @@ from mpcbook.prediction import (
     jacobians,
     prediction_models,
 )
-from mpcbook.model import dynamics
 
 finite = dict(allow_nan=False, allow_infinity=False)
 states = st.tuples(st.floats(-200, 200, **finite), st.floats(-200, 200, **finite),

@@ -13,9 +13,9 @@ from collections.abc import Callable
 import numpy as np
 
 from ..comparison import closed_loop_cost
-from ..prediction import continuous_model
 from ..model import dynamics
 from ..params import MPCParams
+from ..prediction import continuous_model
 from ._checks import (
     DERIVATIVE_NAMES,
     INPUT_NAMES,

@@ -107,8 +107,10 @@ class SparseQP:
         for i in range(N):
             r0 = self.r_dyn + 6 * i
             block(f"I{i}", [r0 + a for a in range(6)], [iz(i + 1) + a for a in range(6)])
-            block(f"A{i}", [r0 + a for a in range(6) for _ in range(6)], [iz(i) + b for _ in range(6) for b in range(6)])
-            block(f"B{i}", [r0 + a for a in range(6) for _ in range(2)], [iu(i) + b for _ in range(6) for b in range(2)])
+            block(f"A{i}", [r0 + a for a in range(6) for _ in range(6)],
+                  [iz(i) + b for _ in range(6) for b in range(6)])
+            block(f"B{i}", [r0 + a for a in range(6) for _ in range(2)],
+                  [iu(i) + b for _ in range(6) for b in range(2)])
         self.r_box = new_rows(6 * N)  # (14d) state bounds, i = 1..N
         block("box", [self.r_box + a for a in range(6 * N)], [iz(1) + a for a in range(6 * N)])
         self.r_road = new_rows(N)  # (14d) eq. (6)

@@ -24,8 +24,9 @@ STATUSES = ("optimal", "optimal_inaccurate", "infeasible", "solver_error", "fall
 #: Statuses of a solve whose solution a controller applies.
 SOLVED = ("optimal", "optimal_inaccurate")
 #: The LPVMPC's backends by ``solver`` name (:mod:`mpcbook.controllers.backends`): the readable CVXPY
-#: problem with OSQP (default) or Clarabel, and the hand-assembled sparse QP on a persistent OSQP.
-LPVMPC_SOLVERS = ("osqp", "clarabel", "osqp-sparse")
+#: problem with OSQP (default) or Clarabel, the hand-assembled sparse QP on a persistent OSQP, and the
+#: condensed QP on DAQP.
+LPVMPC_SOLVERS = ("osqp", "clarabel", "osqp-sparse", "daqp")
 
 
 @dataclass(frozen=True)

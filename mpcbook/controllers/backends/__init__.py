@@ -6,6 +6,7 @@
 ``"osqp"``          :class:`.cvxpy_qp.CvxpyBackend` with OSQP (default)     readable CVXPY problem
 ``"clarabel"``      :class:`.cvxpy_qp.CvxpyBackend` with Clarabel           readable CVXPY problem
 ``"osqp-sparse"``   :class:`.osqp_sparse.SparseOSQPBackend`                 sparse, hand-assembled
+``"daqp"``          :class:`.condensed.CondensedDAQPBackend`                condensed (states eliminated)
 ==================  ======================================================  ==========================
 
 Every backend gives the readable problem's solution (tested to 1e-6 on every step of the paper's
@@ -16,10 +17,11 @@ from __future__ import annotations
 
 from ..base import LPVMPC_SOLVERS
 from ..qp import QPLayout
+from .condensed import CondensedDAQPBackend
 from .cvxpy_qp import CvxpyBackend
 from .osqp_sparse import SparseOSQPBackend
 
-__all__ = ["BACKENDS", "make_backend", "CvxpyBackend", "SparseOSQPBackend"]
+__all__ = ["BACKENDS", "make_backend", "CvxpyBackend", "SparseOSQPBackend", "CondensedDAQPBackend"]
 
 #: ``solver`` names accepted by :class:`mpcbook.controllers.lpvmpc.LPVMPC` (and ``--solver``).
 BACKENDS: tuple[str, ...] = LPVMPC_SOLVERS
@@ -31,4 +33,6 @@ def make_backend(solver: str, layout: QPLayout, tolerance: float = 1e-6):
         return CvxpyBackend(layout, solver, tolerance=tolerance)
     if solver == "osqp-sparse":
         return SparseOSQPBackend(layout, tolerance=tolerance)
+    if solver == "daqp":
+        return CondensedDAQPBackend(layout)
     raise ValueError(f"solver: must be one of {', '.join(map(repr, BACKENDS))} for the lpvmpc, got {solver!r}")

@@ -31,8 +31,8 @@ Decisions (documented here once):
   it would be canonicalised again at every solve.)
 * Solvers: ``"osqp"`` (warm start, ``eps_abs = eps_rel = mpc.solver_tolerance``, polishing, up to
   20000 iterations, one cold restart when a warm start stalls) and ``"clarabel"`` (interior point,
-  duality gap 1e-9 absolute and 1e-12 relative: the lean objective leaves out the constant
-  ``z_ref' W z_ref`` and Clarabel's gap is relative to the objective).
+  duality gap 1e-10 absolute and 1e-13 relative, :data:`CLARABEL_OPTIONS`: the lean objective leaves
+  out the constant ``z_ref' W z_ref`` and Clarabel's gap is relative to the objective).
 """
 
 from __future__ import annotations
@@ -52,8 +52,10 @@ SOLVERS = {"osqp": cp.OSQP, "clarabel": cp.CLARABEL}
 FORMULATIONS = ("lean", "literal")
 #: OSQP's iteration cap (its default, 4000, is not enough near the obstacle at 1e-6), on every path.
 OSQP_MAX_ITER = 20_000
-#: Clarabel's duality-gap and feasibility tolerances (its defaults are 1e-8).
-CLARABEL_OPTIONS = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-12, "tol_feas": 1e-9}
+#: Clarabel's duality-gap and feasibility tolerances (its defaults are 1e-8). With a relative gap of
+#: 1e-12 one QP of paper-obstacle (k = 262) ended 1.2e-6 from the solution OSQP and DAQP agree on
+#: to 1e-8; at 1e-13 every QP is within 4e-8, at the same median of 13 iterations.
+CLARABEL_OPTIONS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-13, "tol_feas": 1e-10}
 
 _STATUS = {cp.OPTIMAL: "optimal", cp.OPTIMAL_INACCURATE: "optimal_inaccurate", cp.INFEASIBLE: "infeasible",
            cp.INFEASIBLE_INACCURATE: "infeasible"}

@@ -30,7 +30,7 @@ Decisions (documented here once):
   residual and per ``abs``. (``quad_form(z - z_ref, Q)`` is DCP but not DPP on CVXPY's QP path:
   it would be canonicalised again at every solve.)
 * Solvers: ``"osqp"`` (warm start, ``eps_abs = eps_rel = mpc.solver_tolerance``, polishing, up to
-  20000 iterations, one cold restart when a warm start stalls) and ``"clarabel"`` (interior point,
+  20000 iterations, one cold restart when a warm start stalls or ends unpolished) and ``"clarabel"`` (interior point,
   duality gap 1e-10 absolute and 1e-13 relative, :data:`CLARABEL_OPTIONS`: the lean objective leaves
   out the constant ``z_ref' W z_ref`` and Clarabel's gap is relative to the objective).
 """
@@ -258,10 +258,11 @@ class CvxpyBackend:
                 # "Solution may be inaccurate": recorded as optimal_inaccurate instead
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 prob.solve(**options)
-                if self.solver == "osqp" and cvxpy_status(prob.status) == "solver_error":
+                if self.solver == "osqp" and (cvxpy_status(prob.status) == "solver_error" or not _polished(prob)):
                     # OSQP carries its step size and iterate from the previous sample; after a large
-                    # change of the data that start can stall at the iteration cap, while a fresh
-                    # setup (about a millisecond) converges: retry once cold
+                    # change of the data that start can stall at the iteration cap, or stop unpolished
+                    # (measured: 1.5 cm off in the inputs on bend-obstacle), while a fresh setup
+                    # converges and polishes: retry once cold
                     stalled_time = _solver_time(prob)
                     prob.solve(**{**options, "warm_start": False})
                     cold = True
@@ -284,6 +285,12 @@ def _solver_time(prob: cp.Problem) -> float:
     """The solver's own time for the last solve, s (CVXPY's ``solver_stats.solve_time``; 0 if unknown)."""
     t = prob.solver_stats.solve_time if prob.solver_stats is not None else None
     return 0.0 if t is None or not math.isfinite(t) else float(t)
+
+
+def _polished(prob: cp.Problem) -> bool:
+    """Whether OSQP's solution polishing failed (``status_polish == -1``); other statuses count as polished."""
+    info = getattr(prob.solver_stats.extra_stats, "info", None)
+    return getattr(info, "status_polish", 1) != -1
 
 
 def _solver_text(prob: cp.Problem) -> str:

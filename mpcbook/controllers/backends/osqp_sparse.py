@@ -30,7 +30,7 @@ construction (the ``A_i`` and ``B_i`` blocks are stored dense, so the zero-order
 well as Euler); every sample only rewrites the values (``OSQP.update``) and OSQP warm-starts from
 the previous solution. Settings are the readable backend's: ``eps_abs = eps_rel =
 mpc.solver_tolerance``, polishing, at most 20000 iterations, one cold restart when a warm start
-stalls. Its cost per ADMM iteration is linear in ``N`` (a sparse factorisation of the KKT matrix);
+stalls or ends unpolished. Its cost per ADMM iteration is linear in ``N`` (a sparse factorisation of the KKT matrix);
 chapter 5 compares it with the condensed form.
 """
 
@@ -282,7 +282,9 @@ class SparseOSQPBackend:
             self._osqp.update(q=q, l=l, u=u, Ax=Ax)
         res = self._osqp.solve(raise_error=False)
         solver_time = float(res.info.run_time)
-        if not cold and osqp_status(res.info.status_val) == "solver_error":  # stalled warm start: once cold
+        if not cold and (osqp_status(res.info.status_val) == "solver_error" or res.info.status_polish == -1):
+            # a warm start that stalled, or stopped unpolished (measured: 1.5 cm off in the inputs on
+            # bend-obstacle): once more from a fresh setup
             self._osqp = self._setup(Ax, q, l, u)
             res = self._osqp.solve(raise_error=False)
             solver_time += float(res.info.run_time)

@@ -48,6 +48,8 @@ from typing import Any
 
 import numpy as np
 
+from .arrays import NUMPY, namespace
+
 __all__ = [
     "Obstacle",
     "lateral_error",
@@ -58,6 +60,7 @@ __all__ = [
     "side_gaps",
     "tangent_halfspace",
     "tangent_halfspaces",
+    "tangent_rows",
     "TangentHalfspace",
 ]
 
@@ -211,28 +214,20 @@ def tangent_halfspace(obstacle: Obstacle, X_ref: float, Y_ref: float, psi_ref: f
     Returns
     -------
     TangentHalfspace
-        ``a_3 X + b_3 Y >= c_3`` with ``(a_3, b_3)`` a unit vector, and the touch point.
+        ``a_3 X + b_3 Y >= c_3`` with ``(a_3, b_3)`` a unit vector, and the touch point
+        (:func:`tangent_rows` for one step).
     """
-    if side not in (1, -1):
-        raise ValueError("side must be +1 (left) or -1 (right)")
+    a, b, c = tangent_rows(obstacle.x, obstacle.y, obstacle.radius + margin, np.array([X_ref], float),
+                           np.array([Y_ref], float), np.array([psi_ref], float), side, max_tilt)
     r = obstacle.radius + margin
-    t = np.array([math.cos(psi_ref), math.sin(psi_ref)])
-    n = side * np.array([-math.sin(psi_ref), math.cos(psi_ref)])
-    s = float(t @ (np.array([X_ref, Y_ref]) - obstacle.center))
-    sin_phi = float(np.clip(s / r, -math.sin(max_tilt), math.sin(max_tilt)))
-    nu = math.sqrt(1.0 - sin_phi**2) * n + sin_phi * t
-    touch = obstacle.center + r * nu
-    return TangentHalfspace(a=float(nu[0]), b=float(nu[1]), c=float(nu @ obstacle.center + r),
-                            touch=(float(touch[0]), float(touch[1])))
+    return TangentHalfspace(a=float(a[0]), b=float(b[0]), c=float(c[0]),
+                            touch=(float(obstacle.x + r * a[0]), float(obstacle.y + r * b[0])))
 
 
 def tangent_halfspaces(obstacle: Obstacle, X_ref: np.ndarray, Y_ref: np.ndarray, psi_ref: np.ndarray,
                        side: int, margin: np.ndarray | float = 0.0,
                        max_tilt: float = math.radians(60.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`tangent_halfspace` for a whole horizon at once (eq. 8, one row per step).
-
-    The same construction written on arrays, so a sample of the LPVMPC costs a few vector
-    operations instead of one call per predicted step (the tests check that both agree).
 
     Parameters
     ----------
@@ -252,14 +247,34 @@ def tangent_halfspaces(obstacle: Obstacle, X_ref: np.ndarray, Y_ref: np.ndarray,
     a, b, c : numpy.ndarray, shape (n,)
         Rows ``a X + b Y >= c`` with ``(a, b)`` unit vectors.
     """
-    if side not in (1, -1):
+    return tangent_rows(obstacle.x, obstacle.y, obstacle.radius + np.asarray(margin, dtype=float), X_ref, Y_ref,
+                        psi_ref, side, max_tilt)
+
+
+def tangent_rows(x_obs: Any, y_obs: Any, radius: Any, X_ref: Any, Y_ref: Any, psi_ref: Any, side: int,
+                 max_tilt: float = math.radians(60.0)) -> tuple[Any, Any, Any]:
+    """The rows ``a X + b Y >= c`` of eq. (8): the one place the tangent construction is written.
+
+    Every array argument may be a number, a NumPy array over the predicted steps or a CasADi
+    symbol (:mod:`mpcbook.arrays`); the obstacle centre ``(x_obs, y_obs)`` and the (enlarged)
+    ``radius`` may vary per step. With ``t`` the road direction at the reference point, ``n``
+    the normal towards the free ``side`` and ``s`` the along-road offset of the reference point
+    from the centre, the normal is ``nu = cos(phi) n + sin(phi) t`` with
+    ``sin(phi) = clip(s / r, -sin(max_tilt), sin(max_tilt))`` (module notes).
+
+    Returns
+    -------
+    a, b, c : like the inputs
+        ``(a, b)`` unit vectors; ``c = nu . centre + r``.
+    """
+    xp = namespace(X_ref, psi_ref, radius, x_obs, side)
+    if xp is NUMPY and side not in (1, -1):
         raise ValueError("side must be +1 (left) or -1 (right)")
-    r = obstacle.radius + np.asarray(margin, dtype=float)
-    cos_t, sin_t = np.cos(psi_ref), np.sin(psi_ref)  # road direction t
-    s = cos_t * (X_ref - obstacle.x) + sin_t * (Y_ref - obstacle.y)  # along-road offset from the centre
+    cos_t, sin_t = xp.cos(psi_ref), xp.sin(psi_ref)  # road direction t
+    s = cos_t * (X_ref - x_obs) + sin_t * (Y_ref - y_obs)  # along-road offset from the centre
     limit = math.sin(max_tilt)
-    sin_phi = np.clip(s / r, -limit, limit)
-    cos_phi = np.sqrt(1.0 - sin_phi**2)
+    sin_phi = xp.clip(s / radius, -limit, limit)
+    cos_phi = xp.sqrt(1.0 - sin_phi**2)
     a = -side * cos_phi * sin_t + sin_phi * cos_t  # nu = cos(phi) n + sin(phi) t
     b = side * cos_phi * cos_t + sin_phi * sin_t
-    return a, b, a * obstacle.x + b * obstacle.y + r
+    return a, b, a * x_obs + b * y_obs + radius

@@ -28,10 +28,11 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from .arrays import namespace
 from .params import VehicleParams
 
-__all__ = ["scheduling", "continuous_matrices", "discrete_matrices", "discretize", "VX_FLOOR",
-           "DISCRETIZATIONS"]
+__all__ = ["scheduling", "lpv_entries", "assemble", "continuous_matrices", "discrete_matrices", "discretize",
+           "VX_FLOOR", "DISCRETIZATIONS"]
 
 _DEFAULT = VehicleParams()
 
@@ -61,21 +62,25 @@ def scheduling(z: Any, u: Any) -> np.ndarray:
     return np.stack([z[..., 2], z[..., 3], u[..., 0], z[..., 4]], axis=-1)
 
 
-def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np.ndarray, np.ndarray]:
-    r"""Continuous-time LPV matrices ``A_c(p)`` (6 x 6) and ``B_c(p)`` (6 x 2), eq. (12).
+def lpv_entries(vx: Any, vy: Any, delta: Any, psi: Any,
+                params: VehicleParams | None = None) -> tuple[dict, dict]:
+    r"""The non-zero entries of ``A_c(p)`` and ``B_c(p)`` of eq. (12), by (row, column).
+
+    The one place eq. (12) is written. Every argument is a number, an array (one schedule per
+    entry) or a CasADi symbol (:mod:`mpcbook.arrays`); :func:`continuous_matrices` assembles the
+    NumPy matrices, :mod:`mpcbook.controllers.kernel` the symbolic ones.
 
     Parameters
     ----------
-    p : array_like, shape (4,) or (K, 4)
-        Scheduling ``(vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx`` finite and non-zero.
+    vx, vy, delta, psi : float, numpy.ndarray or casadi.SX
+        The scheduling ``p = (vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx != 0``.
     params : VehicleParams, optional
         Table I when ``None``.
 
     Returns
     -------
-    A_c : numpy.ndarray, shape (6, 6) or (K, 6, 6)
-    B_c : numpy.ndarray, shape (6, 2) or (K, 6, 2)
-        Columns ordered as ``u = [delta, a]``.
+    A, B : dict of (int, int) to value
+        ``A_c[r, c]`` and ``B_c[r, c]``; entries not listed are zero.
 
     Notes
     -----
@@ -94,29 +99,64 @@ def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np
     :math:`B_c = [0, 0, 0, \beta_f\cos\delta, 0, \gamma_f;\ 0, 0, 1, 0, 0, 0]^\top`.
     """
     P = params or _DEFAULT
+    xp = namespace(vx, vy, delta, psi)
+    c, s, cd = xp.cos(psi), xp.sin(psi), xp.cos(delta)
+    bf, br, gf, gr = P.beta_f, P.beta_r, P.gamma_f, P.gamma_r
+    A = {
+        (0, 2): c, (0, 3): -s,  # eq. (3a)
+        (1, 2): s, (1, 3): c,  # eq. (3b)
+        (2, 5): vy,  # eq. (3c): omega * vy
+        (3, 3): -(bf * cd + br) / vx,  # a44, eq. (3d)
+        (3, 5): -vx - (bf * cd * P.l_f - br * P.l_r) / vx,  # a46
+        (4, 5): 1.0,  # eq. (3e)
+        (5, 3): (gr - gf) / vx,  # a64, eq. (3f)
+        (5, 5): -(gf * P.l_f + gr * P.l_r) / vx,  # a66
+    }
+    B = {
+        (2, 1): 1.0,  # a enters eq. (3c)
+        (3, 0): bf * cd,  # delta enters eq. (3d) through F_yf cos(delta)
+        (5, 0): gf,  # delta enters eq. (3f) through l_f F_yf
+    }
+    return A, B
+
+
+def assemble(entries: dict, shape: tuple[int, ...], batch: tuple[int, ...] = ()) -> np.ndarray:
+    """A NumPy array of ``batch + shape`` from ``{index: value}`` (values broadcast over ``batch``)."""
+    out = np.zeros(batch + shape)
+    for index, value in entries.items():
+        out[(...,) + tuple(index)] = value
+    return out
+
+
+def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+    r"""Continuous-time LPV matrices ``A_c(p)`` (6 x 6) and ``B_c(p)`` (6 x 2), eq. (12).
+
+    Parameters
+    ----------
+    p : array_like, shape (4,) or (K, 4)
+        Scheduling ``(vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx`` finite and non-zero.
+    params : VehicleParams, optional
+        Table I when ``None``.
+
+    Returns
+    -------
+    A_c : numpy.ndarray, shape (6, 6) or (K, 6, 6)
+    B_c : numpy.ndarray, shape (6, 2) or (K, 6, 2)
+        Columns ordered as ``u = [delta, a]``.
+
+    Notes
+    -----
+    The entries are those of :func:`lpv_entries`.
+    """
     p = np.asarray(p, dtype=float)
     if p.shape[-1:] != (4,):
         raise ValueError(f"p: the schedule must end in 4 entries (vx, vy, delta, psi), got shape {p.shape}")
-    vx, vy, delta, psi = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    vx = p[..., 0]
     if not (np.all(np.isfinite(vx)) and np.all(vx != 0.0)):
         bad = vx[~(np.isfinite(vx) & (vx != 0.0))].ravel()[0]
         raise ValueError(f"p[0] (vx): the scheduled speed must be finite and non-zero, got {float(bad):g} m/s")
-    c, s, cd = np.cos(psi), np.sin(psi), np.cos(delta)
-    bf, br, gf, gr = P.beta_f, P.beta_r, P.gamma_f, P.gamma_r
-    A_c = np.zeros(p.shape[:-1] + (6, 6))
-    A_c[..., 0, 2], A_c[..., 0, 3] = c, -s  # eq. (3a)
-    A_c[..., 1, 2], A_c[..., 1, 3] = s, c  # eq. (3b)
-    A_c[..., 2, 5] = vy  # eq. (3c): omega * vy
-    A_c[..., 3, 3] = -(bf * cd + br) / vx  # a44, eq. (3d)
-    A_c[..., 3, 5] = -vx - (bf * cd * P.l_f - br * P.l_r) / vx  # a46
-    A_c[..., 4, 5] = 1.0  # eq. (3e)
-    A_c[..., 5, 3] = (gr - gf) / vx  # a64, eq. (3f)
-    A_c[..., 5, 5] = -(gf * P.l_f + gr * P.l_r) / vx  # a66
-    B_c = np.zeros(p.shape[:-1] + (6, 2))
-    B_c[..., 2, 1] = 1.0  # a enters eq. (3c)
-    B_c[..., 3, 0] = bf * cd  # delta enters eq. (3d) through F_yf cos(delta)
-    B_c[..., 5, 0] = gf  # delta enters eq. (3f) through l_f F_yf
-    return A_c, B_c
+    A, B = lpv_entries(vx, p[..., 1], p[..., 2], p[..., 3], params)
+    return assemble(A, (6, 6), p.shape[:-1]), assemble(B, (6, 2), p.shape[:-1])
 
 
 def discretize(A_c: np.ndarray, B_c: np.ndarray, ts: float, method: str = "euler",

@@ -25,6 +25,7 @@ from .params import VehicleParams
 
 __all__ = [
     "dynamics",
+    "rhs",
     "tyre_forces",
     "slip_angles",
     "euler_step",
@@ -36,11 +37,6 @@ __all__ = [
 ]
 
 _DEFAULT = VehicleParams()
-
-
-def _lib(x: Any):
-    """NumPy for numbers and arrays, CasADi for symbols."""
-    return ca if isinstance(x, (ca.SX, ca.MX, ca.DM)) else np
 
 
 def slip_angles(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[Any, Any]:
@@ -105,8 +101,22 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
 
     Equation (3f) has no ``cos(delta)``, as in the paper (docs/paper-notes.md, yaw-equation).
     """
+    rows = rhs(z, u, params)
+    if isinstance(z, (ca.SX, ca.MX, ca.DM)) or isinstance(u, (ca.SX, ca.MX)):
+        return ca.vertcat(*rows)
+    return np.array(rows, dtype=float)
+
+
+def rhs(z: Any, u: Any, params: VehicleParams | None = None) -> tuple:
+    """The six rows of eq. (3) as a tuple, for any indexable ``z`` and ``u``.
+
+    :func:`dynamics` packs them into one vector; the LPVMPC's compiled kernel
+    (:mod:`mpcbook.controllers.kernel`) calls this with ``z`` a list of six vectors over the
+    predicted steps (NumPy arrays or CasADi symbols), so eq. (3) is evaluated for a whole
+    horizon at once and stays written in one place.
+    """
     p = params or _DEFAULT
-    lib = _lib(z) if not isinstance(u, (ca.SX, ca.MX)) else ca
+    lib = ca if any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in (z[4], u[0])) else np
     vx, vy, psi, omega = z[2], z[3], z[4], z[5]
     delta, a = u[0], u[1]
     F_yf, F_yr = tyre_forces(z, u, p)
@@ -116,9 +126,7 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
     vy_dot = -omega * vx + 2.0 / p.m * (F_yf * lib.cos(delta) + F_yr)  # eq. (3d)
     psi_dot = omega  # eq. (3e)
     omega_dot = 2.0 / p.I_z * (p.l_f * F_yf - p.l_r * F_yr)  # eq. (3f)
-    if lib is ca:
-        return ca.vertcat(X_dot, Y_dot, vx_dot, vy_dot, psi_dot, omega_dot)
-    return np.array([X_dot, Y_dot, vx_dot, vy_dot, psi_dot, omega_dot], dtype=float)
+    return X_dot, Y_dot, vx_dot, vy_dot, psi_dot, omega_dot
 
 
 def euler_step(z: Any, u: Any, ts: float, params: VehicleParams | None = None) -> Any:

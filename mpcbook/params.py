@@ -181,8 +181,8 @@ class MPCParams:
         LPVMPC: QPs per sample, each re-scheduled from the previous one's solution; 1 is
         Algorithm 1 as written.
     scheduling_tolerance : float
-        Stop iterating when the schedule changes by less than this (m/s for speeds, rad for
-        angles, rad/s for the yaw rate), > 0.
+        Stop iterating when the schedule ``(vx, vy, delta, psi)`` changes by less than this (m/s for
+        speeds, rad for angles), > 0.
     schedule_source : {"plan", "rollout"}
         Re-schedule from the QP's states or from a nonlinear rollout of its inputs.
     trust_region : float

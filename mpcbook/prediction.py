@@ -67,14 +67,17 @@ from typing import Any
 
 import numpy as np
 
-from .lpv import VX_FLOOR, continuous_matrices, discretize, scheduling
-from .model import dynamics
+from .arrays import namespace
+from .lpv import VX_FLOOR, assemble, discretize, lpv_entries
+from .model import rhs
 from .params import EMBEDDINGS, VehicleParams
 
 __all__ = [
     "EMBEDDINGS",
     "EXACT_EMBEDDINGS",
     "AffineModel",
+    "jacobian_entries",
+    "model_entries",
     "jacobians",
     "continuous_models",
     "continuous_model",
@@ -127,8 +130,89 @@ def _checked(states: Any, inputs: Any) -> tuple[np.ndarray, np.ndarray]:
     return Z, U
 
 
+def jacobian_entries(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[dict, dict]:
+    r"""The non-zero entries of ``df/dz`` and ``df/du`` of eq. (3), by (row, column).
+
+    ``z`` and ``u`` are sequences of six and two values (numbers, arrays over the predicted steps or
+    CasADi symbols, :mod:`mpcbook.arrays`). Eq. (12) gives every entry but those below
+    (:func:`mpcbook.lpv.lpv_entries`): with :math:`\alpha_f = \delta - (v_y + l_f\omega)/v_x`,
+
+    .. math::
+
+        \partial \dot v_y/\partial v_x &= -\omega + (\beta_f\cos\delta\,(v_y + l_f\omega)
+            - \beta_r (l_r\omega - v_y))/v_x^2,\\
+        \partial \dot v_y/\partial \delta &= \beta_f(\cos\delta - \alpha_f\sin\delta),\\
+        \partial \dot\omega/\partial v_x &= (\gamma_f (v_y + l_f\omega)
+            + \gamma_r (l_r\omega - v_y))/v_x^2,
+
+    the heading column :math:`\partial(\dot X, \dot Y)/\partial\psi = (-v_x\sin\psi - v_y\cos\psi,\
+    v_x\cos\psi - v_y\sin\psi)` and :math:`\partial \dot v_x/\partial v_y = \omega`.
+    """
+    P = params or _DEFAULT
+    xp = namespace(z[2], z[4], u[0])
+    vx, vy, psi, om, delta = z[2], z[3], z[4], z[5], u[0]
+    J, Ju = lpv_entries(vx, vy, delta, psi, P)  # eq. (12): every entry but the ones below
+    c, s, cd = xp.cos(psi), xp.sin(psi), xp.cos(delta)
+    front, rear = vy + P.l_f * om, P.l_r * om - vy  # alpha_f = delta - front / vx, alpha_r = rear / vx
+    J[(0, 4)], J[(1, 4)] = -vx * s - vy * c, vx * c - vy * s  # eq. (3a-b) in psi
+    J[(2, 3)] = om  # eq. (3c) in vy
+    J[(3, 2)] = -om + (P.beta_f * cd * front - P.beta_r * rear) / vx**2  # eq. (3d) in vx
+    J[(5, 2)] = (P.gamma_f * front + P.gamma_r * rear) / vx**2  # eq. (3f) in vx
+    Ju[(3, 0)] = P.beta_f * (cd - (delta - front / vx) * xp.sin(delta))  # eq. (3d) in delta
+    return J, Ju
+
+
+def model_entries(embedding: str, z: Any, u: Any, anchor: Any = None,
+                  params: VehicleParams | None = None) -> tuple[dict, dict, dict]:
+    """``A_c``, ``B_c`` (by (row, column)) and ``c_c`` (by row) of one embedding (module notes).
+
+    The one place the four prediction models are written. ``z`` and ``u`` are sequences of six and
+    two values: numbers, arrays over the predicted steps, or CasADi symbols (:mod:`mpcbook.arrays`),
+    with ``vx != 0``; ``anchor`` is the secant's anchor heading (rad), ignored otherwise.
+
+    Returns
+    -------
+    A, B : dict of (int, int) to value
+    c : dict of int to value
+        Entries not listed are zero; for the exact embeddings ``A z + B u + c == f(z, u)``.
+    """
+    if embedding not in EMBEDDINGS:
+        raise ValueError(f"embedding: must be one of {', '.join(map(repr, EMBEDDINGS))}, got {embedding!r}")
+    P = params or _DEFAULT
+    if embedding == "ltv":
+        J, Ju = jacobian_entries(z, u, P)
+        f = rhs(z, u, P)  # eq. (3)
+        c = {}
+        for r in range(6):
+            value = f[r]
+            for (i, j), a in J.items():
+                if i == r:
+                    value = value - a * z[j]
+            for (i, j), b in Ju.items():
+                if i == r:
+                    value = value - b * u[j]
+            c[r] = value
+        return J, Ju, c
+    A, B = lpv_entries(z[2], z[3], u[0], z[4], P)  # eq. (12)
+    if embedding == "paper":
+        return A, B, {}
+    xp = namespace(z[2], z[4], u[0], anchor)
+    if embedding == "sinc":
+        anchor = 0.0 * z[4]
+    elif anchor is None:
+        raise ValueError("psi_anchor: the 'secant' embedding needs finite anchor headings (rad)")
+    vx, vy, e = z[2], z[3], z[4] - anchor
+    ca_, sa_ = xp.cos(anchor), xp.sin(anchor)
+    ce, q = xp.cos(e), xp.sinc(e)  # q = sin(e) / e
+    A[(0, 2)], A[(0, 3)] = ce * ca_, -ce * sa_  # cos(e) R(psi_bar) (vx, vy)
+    A[(1, 2)], A[(1, 3)] = ce * sa_, ce * ca_
+    hx, hy = q * (-ca_ * vy - sa_ * vx), q * (-sa_ * vy + ca_ * vx)  # (sin e / e) R(psi_bar) (-vy_bar, vx_bar)
+    A[(0, 4)], A[(1, 4)] = hx, hy  # ... times psi
+    return A, B, {0: -hx * anchor, 1: -hy * anchor}  # ... minus psi_bar: the affine term (0 for "sinc")
+
+
 def jacobians(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[np.ndarray, np.ndarray]:
-    r"""Jacobians ``df/dz`` and ``df/du`` of eq. (3), written out, at one point or a stack of them.
+    """Jacobians ``df/dz`` (6 x 6) and ``df/du`` (6 x 2) of eq. (3) at ``(z, u)`` (:func:`jacobian_entries`).
 
     Parameters
     ----------
@@ -143,42 +227,17 @@ def jacobians(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[np.n
     -------
     J_z : numpy.ndarray, shape (6, 6) or (N, 6, 6)
     J_u : numpy.ndarray, shape (6, 2) or (N, 6, 2)
-
-    Notes
-    -----
-    With :math:`\beta_{f,r}`, :math:`\gamma_{f,r}` of eq. (12) and
-    :math:`\alpha_f = \delta - (v_y + l_f\omega)/v_x`:
-
-    .. math::
-
-        \partial \dot v_y/\partial v_x &= -\omega + (\beta_f\cos\delta\,(v_y + l_f\omega)
-            - \beta_r (l_r\omega - v_y))/v_x^2,\\
-        \partial \dot v_y/\partial \delta &= \beta_f(\cos\delta - \alpha_f\sin\delta),\\
-        \partial \dot\omega/\partial v_x &= (\gamma_f (v_y + l_f\omega)
-            + \gamma_r (l_r\omega - v_y))/v_x^2,
-
-    the other entries as in eq. (12) plus the heading column
-    :math:`\partial(\dot X, \dot Y)/\partial\psi = (-v_x\sin\psi - v_y\cos\psi,\
-    v_x\cos\psi - v_y\sin\psi)` and :math:`\partial \dot v_x/\partial v_y = \omega`.
     """
     single = np.ndim(z) == 1
     Z, U = _checked(z, u)
-    P = params or _DEFAULT
-    J, Ju = continuous_matrices(scheduling(Z, U), P)  # eq. (12): every entry but the ones below
-    vx, vy, psi, om, delta = Z[:, 2], Z[:, 3], Z[:, 4], Z[:, 5], U[:, 0]
-    c, s, cd = np.cos(psi), np.sin(psi), np.cos(delta)
-    front, rear = vy + P.l_f * om, P.l_r * om - vy  # alpha_f = delta - front / vx, alpha_r = rear / vx
-    J[:, 0, 4], J[:, 1, 4] = -vx * s - vy * c, vx * c - vy * s  # eq. (3a-b) in psi
-    J[:, 2, 3] = om  # eq. (3c) in vy
-    J[:, 3, 2] = -om + (P.beta_f * cd * front - P.beta_r * rear) / vx**2  # eq. (3d) in vx
-    J[:, 5, 2] = (P.gamma_f * front + P.gamma_r * rear) / vx**2  # eq. (3f) in vx
-    Ju[:, 3, 0] = P.beta_f * (cd - (delta - front / vx) * np.sin(delta))  # eq. (3d) in delta
+    J, Ju = jacobian_entries(list(Z.T), list(U.T), params)
+    J, Ju = assemble(J, (6, 6), (len(Z),)), assemble(Ju, (6, 2), (len(Z),))
     return (J[0], Ju[0]) if single else (J, Ju)
 
 
 def continuous_models(embedding: str, states: Any, inputs: Any, anchors: Any = None,
                       params: VehicleParams | None = None) -> AffineModel:
-    """``(A_c, B_c, c_c)`` of one embedding at ``N`` scheduled points ``(z_bar_i, u_bar_i)`` (module notes).
+    """``(A_c, B_c, c_c)`` of one embedding at ``N`` scheduled points ``(z_bar_i, u_bar_i)`` (:func:`model_entries`).
 
     Parameters
     ----------
@@ -202,31 +261,15 @@ def continuous_models(embedding: str, states: Any, inputs: Any, anchors: Any = N
     if embedding not in EMBEDDINGS:
         raise ValueError(f"embedding: must be one of {', '.join(map(repr, EMBEDDINGS))}, got {embedding!r}")
     Z, U = _checked(states, inputs)
-    P = params or _DEFAULT
-    if embedding == "ltv":
-        J, Ju = jacobians(Z, U, P)
-        f = dynamics(Z.T, U.T, P).T  # eq. (3) for all rows at once
-        return AffineModel(J, Ju, f - np.einsum("nij,nj->ni", J, Z) - np.einsum("nij,nj->ni", Ju, U))
-    A, B = continuous_matrices(scheduling(Z, U), P)  # eq. (12)
-    c = np.zeros((len(Z), 6))
-    if embedding == "paper":
-        return AffineModel(A, B, c)
-    if embedding == "sinc":
-        anchor = np.zeros(len(Z))
-    else:
-        anchor = np.full(len(Z), np.nan) if anchors is None else np.broadcast_to(
-            np.asarray(anchors, dtype=float), (len(Z),))
-        if not np.all(np.isfinite(anchor)):
+    anchor = None
+    if embedding == "secant":
+        anchor = None if anchors is None else np.broadcast_to(np.asarray(anchors, dtype=float), (len(Z),))
+        if anchor is None or not np.all(np.isfinite(anchor)):
             raise ValueError("psi_anchor: the 'secant' embedding needs finite anchor headings (rad)")
-    vx, vy, e = Z[:, 2], Z[:, 3], Z[:, 4] - anchor
-    ca_, sa_ = np.cos(anchor), np.sin(anchor)
-    ce, q = np.cos(e), np.sinc(e / np.pi)  # q = sin(e) / e (NumPy's sinc is normalised)
-    A[:, 0, 2], A[:, 0, 3] = ce * ca_, -ce * sa_  # cos(e) R(psi_bar) (vx, vy)
-    A[:, 1, 2], A[:, 1, 3] = ce * sa_, ce * ca_
-    hx, hy = q * (-ca_ * vy - sa_ * vx), q * (-sa_ * vy + ca_ * vx)  # (sin e / e) R(psi_bar) (-vy_bar, vx_bar)
-    A[:, 0, 4], A[:, 1, 4] = hx, hy  # ... times psi
-    c[:, 0], c[:, 1] = -hx * anchor, -hy * anchor  # ... minus psi_bar: the affine term (0 for "sinc")
-    return AffineModel(A, B, c)
+    A, B, c = model_entries(embedding, list(Z.T), list(U.T), anchor, params)
+    N = (len(Z),)
+    c = assemble({(r,): v for r, v in c.items()}, (6,), N)
+    return AffineModel(assemble(A, (6, 6), N), assemble(B, (6, 2), N), c)
 
 
 def prediction_models(embedding: str, states: Any, inputs: Any, ts: float, anchors: Any = None,

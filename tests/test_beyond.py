@@ -249,15 +249,16 @@ def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation():
     problem, z0 = bend_problem(mpc)
     ctrl = LPVMPC(problem)
     z, u_prev = drive_to(ctrl, problem, z0, 30)
-    alg = Algorithm1(with_mpc(problem, path_margin=True))
-    alg.plan_states, alg.plan_inputs = ctrl.algorithm.plan_states, ctrl.algorithm.plan_inputs
-    alg.used_schedule = ctrl.algorithm.used_schedule
-    schedule = alg.schedule(30, z, u_prev)
-    rows = alg.rows(30, schedule)
-    moved = alg.stage_qp(30, z, u_prev, schedule, rows)
-    data = Algorithm1(problem).stage_qp(30, z, u_prev, schedule, rows)  # the same QP without the margin
+    algs = [Algorithm1(with_mpc(problem, path_margin=margin)) for margin in (True, False)]
+    for alg in algs:  # the same previous plan, so the same schedule and rows
+        alg.plan_states, alg.plan_inputs = ctrl.algorithm.plan_states, ctrl.algorithm.plan_inputs
+        alg.used_schedule = ctrl.algorithm.used_schedule
+    moved, data = (alg.data(30, z, u_prev) for alg in algs)  # with and without the margin
     assert data.obs_active.any()
-    states, inputs = schedule.states, schedule.inputs
+    N = mpc.horizon
+    states, inputs = np.array(algs[1].plan_states), np.array(algs[1].plan_inputs)  # the schedule's trajectory
+    states[:N, 2:5] = data.schedule[:, [0, 1, 3]]
+    inputs[:, 0] = data.schedule[:, 2]
     shift = (moved.obs_c - data.obs_c) / np.hypot(data.obs_a, data.obs_b).clip(1e-12)
     assert np.all(shift[~data.obs_active] == 0.0)
     z1 = data.A[0] @ data.z0 + data.B[0] @ inputs[0] + data.c[0]  # step 1: fixed by the measurement

@@ -11,14 +11,7 @@ import pytest
 
 from mpcbook.constraints import Obstacle, lateral_error, obstacle_clearance, tangent_halfspace
 from mpcbook.controllers import make_controller
-from mpcbook.controllers.algorithm1 import (
-    Algorithm1,
-    Schedule,
-    chord_margin,
-    initial_schedule,
-    schedule_from_plan,
-    shifted_plan,
-)
+from mpcbook.controllers.algorithm1 import Algorithm1, chord_margin, initial_schedule, schedule_from_plan, shifted_plan
 from mpcbook.controllers.backends import CvxpyBackend
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
@@ -212,7 +205,7 @@ def test_road_rows_equal_road_halfspaces():
 
     problem = load_scenario("paper-obstacle").control_problem()
     algo = Algorithm1(problem)
-    d = algo.rows(40, algo.schedule(40, problem.reference[40], np.zeros(2)))  # world coordinates
+    d = world_rows(algo.data(40, problem.reference[40], np.zeros(2)))
     ref = problem.window(40)
     for i in range(problem.mpc.horizon):
         G, h = road_halfspaces(ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 4], problem.width_right, problem.width_left)
@@ -236,7 +229,7 @@ def test_obstacle_rows_activation_and_inactive_rows():
     far = on_road_obstacle(problem, 100)  # far beyond the horizon
     problem = straight_problem([near, far])
     algo = Algorithm1(problem)
-    d = algo.rows(0, algo.schedule(0, start_state(problem), np.zeros(2)))  # world coordinates
+    d = world_rows(algo.data(0, start_state(problem), np.zeros(2)))
     ref = problem.window(0)
     inside = np.hypot(ref[1:, 0] - near.x, ref[1:, 1] - near.y) < near.radius
     assert np.array_equal(d.obs_active[0], inside) and inside.any()
@@ -253,13 +246,11 @@ def test_obstacle_rows_activation_and_inactive_rows():
     plan = np.tile(start_state(problem), (N + 1, 1))
     plan[:, :2] = np.array([near.x, near.y]) + np.array([0.0, 2.0])
     algo.accept(plan, np.zeros((N, 2)))
-    schedule = algo.schedule(1, plan[1], np.zeros(2))
-    world = algo.rows(1, schedule)
-    d2 = algo.stage_qp(1, plan[1], np.zeros(2), schedule, world)
+    d2 = algo.data(1, plan[1], np.zeros(2))
     assert d2.obs_active[0].all()
-    # the centred QP's rows are the world rows moved with the origin: the same half-spaces
-    np.testing.assert_allclose(d2.obs_c, world.obs_c - world.obs_a * plan[1, 0] - world.obs_b * plan[1, 1],
-                               rtol=1e-12, atol=1e-12)
+    # the centred QP's rows are the world rows moved with the origin: every active row excludes the disc
+    world = world_rows(d2)
+    assert np.all(world.obs_a[0] * near.x + world.obs_b[0] * near.y - world.obs_c[0] < -near.radius + 1e-9)
 
 
 def test_chord_margin_keeps_chords_out_of_the_disc():
@@ -274,6 +265,18 @@ def test_chord_margin_keeps_chords_out_of_the_disc():
         p2 = rp * np.array([np.cos(a + phi), np.sin(a + phi)])
         t = np.linspace(0, 1, 201)[:, None]
         assert np.hypot(*(p1 + t * (p2 - p1)).T).min() >= r - 1e-12
+
+
+def world_rows(qp):
+    """A centred StageQP's road and obstacle rows moved back to world coordinates (a copy)."""
+    from types import SimpleNamespace
+
+    oX, oY = qp.origin
+    shift = qp.road_normal @ qp.origin
+    c = np.where(qp.obs_active, qp.obs_c + qp.obs_a * oX + qp.obs_b * oY, qp.obs_c)
+    return SimpleNamespace(road_normal=qp.road_normal, road_upper=qp.road_upper + shift,
+                           road_lower=qp.road_lower + shift, obs_a=qp.obs_a, obs_b=qp.obs_b, obs_c=c,
+                           obs_active=qp.obs_active)
 
 
 def _rows_step_by_step(alg, z_ref, schedule, scheduled_xy):
@@ -313,10 +316,10 @@ def _rows_step_by_step(alg, z_ref, schedule, scheduled_xy):
                                   "tests/scenarios/blocked-road.toml"])
 @pytest.mark.parametrize("sampling_margin", [True, False])
 def test_obstacle_rows_equal_the_step_by_step_rules(name, sampling_margin):
-    """The vectorised rows of Algorithm1.rows equal the rules applied one step at a time."""
+    """The vectorised rows of Algorithm1.numbers equal the rules applied one step at a time."""
     sc = load_scenario(name)
-    problem = sc.control_problem(sc.mpc.with_(sampling_margin=sampling_margin))
-    alg = Algorithm1(problem)
+    problem = sc.control_problem(sc.mpc.with_(sampling_margin=sampling_margin, path_margin=False))
+    alg = Algorithm1(problem, compiled=False)
     rng = np.random.default_rng(7)
     N, seen = problem.mpc.horizon, 0
     for ob in problem.obstacles:
@@ -328,9 +331,18 @@ def test_obstacle_rows_equal_the_step_by_step_rules(name, sampling_margin):
             schedule[:, 0] = np.maximum(schedule[:, 0], problem.mpc.vx_min)
             plan_xy = z_ref[:, :2] + rng.normal(0, 1.5, (N + 1, 2))  # a plan that lags, leads or swerves
             for xy in (None, plan_xy):
-                alg.plan_states = None if xy is None else np.column_stack([xy, np.zeros((N + 1, 4))])
-                rows = alg.rows(k, Schedule(p=schedule, states=None, inputs=None))
-                got = (rows.obs_a, rows.obs_b, rows.obs_c, rows.obs_active)
+                # a plan carrying this schedule (and these positions), at the world origin so rows stay world rows
+                plan = np.zeros((N + 1, 6))
+                plan[:N, 2], plan[:N, 3], plan[:N, 4] = schedule[:, 0], schedule[:, 1], schedule[:, 3]
+                plan[N, 2] = schedule[-1, 0]
+                if xy is not None:
+                    plan[:, :2] = xy
+                inputs = np.column_stack([schedule[:, 2], np.zeros(N)])
+                z0 = np.array([0.0, 0.0, schedule[0, 0], 0.0, 0.0, 0.0])
+                n = alg.numbers(z0, np.zeros(2), z_ref, plan, inputs, np.zeros((N, 4)), 0.0, False, xy is not None,
+                                k * problem.mpc.ts, alg.scene)
+                qp = alg.stage_qp(n)
+                got = (qp.obs_a, qp.obs_b, qp.obs_c, qp.obs_active)
                 want = _rows_step_by_step(alg, z_ref, schedule, xy)
                 assert np.array_equal(got[3], want[3])
                 for g, w in zip(got[:3], want[:3], strict=True):
@@ -530,7 +542,7 @@ def test_blocked_road_uses_the_rear_tangent():
     problem = straight_problem([blocker], width_right=1.0, width_left=1.0)
     algo = Algorithm1(problem)
     assert algo.blocked[0] is not None and algo.sides == (1,)
-    d = algo.rows(0, algo.schedule(0, start_state(problem), np.zeros(2)))  # world coordinates
+    d = world_rows(algo.data(0, start_state(problem), np.zeros(2)))
     assert d.obs_active[0].all()
     t = algo.blocked[0]
     assert np.allclose(d.obs_a[0], -t[0]) and np.allclose(d.obs_b[0], -t[1])
@@ -538,9 +550,12 @@ def test_blocked_road_uses_the_rear_tangent():
     assert np.all(-t @ blocker.center - d.obs_c[0] <= -blocker.radius + 1e-12)
     ctrl = LPVMPC(problem)
     z, u = start_state(problem), np.zeros(2)
-    for k in range(12):
+    for k in range(4):  # brakes straight, as hard as the rate limit allows, down to Table II's a_min
         out = ctrl.step(k, z, u)
-        assert out.status == "optimal"
+        assert out.status == "optimal" and abs(out.u[0]) < 0.02
+        assert out.u[1] == pytest.approx(max(problem.mpc.a_min, -(k + 1) * problem.mpc.da_max), abs=1e-6)
         z, u = out.predicted_states[1], out.u
-    assert u[1] <= problem.mpc.a_min + 1e-6  # braking as hard as Table II allows
+    # (this car cannot stop within its 0.4 s horizon: later, the least violation of the soft rear tangent
+    # also steers, since turning shortens the progress along the road; a reference that brakes in time,
+    # brake_for_blockage, is what stops it: tests/scenarios/blocked-road.toml in the robustness suite)
     # (the closed loop on tests/scenarios/blocked-road.toml: tests/test_robustness_suite.py)

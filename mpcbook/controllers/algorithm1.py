@@ -7,6 +7,11 @@ reference window and the previous plan, and keeps the previous plan between samp
 receding-horizon policy's (:mod:`.receding`); how the QP is solved is a backend's
 (:mod:`.backends`).
 
+The numbers of a sample are written once, in :meth:`Algorithm1.numbers`, as operations on
+vectors over the predicted steps (:mod:`mpcbook.arrays`): evaluated on NumPy arrays they are the
+readable reference; evaluated on CasADi symbols they become one compiled function per controller
+(:mod:`.kernel`), which is what a step runs (the tests check that both agree to rounding).
+
 Scheduling (Algorithm 1; docs/paper-notes.md, schedule-contains-input and one-over-vx)
 -----------------------------------------------------------------------------------
 * ``k = 0``: ``p_{i|0} = (vx_0, vy_0, delta_0, psi_0)`` for every ``i = 0..N-1``, with
@@ -67,21 +72,38 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ..constraints import free_side, side_gaps, tangent_halfspaces
-from ..lpv import discrete_matrices
-from ..model import dynamics, euler_step, plant_step
-from ..prediction import prediction_models
+from ..arrays import NUMPY, namespace
+from ..constraints import free_side, side_gaps, tangent_rows
+from ..lpv import assemble, discrete_matrices, discretize
+from ..model import euler_step, plant_step, rhs
+from ..prediction import model_entries
 from .base import ControlProblem, admissible_input, fallback_input
 from .qp import TRUST_STATES, QPLayout, StageQP
 
-__all__ = ["Algorithm1", "Schedule", "Rows", "initial_schedule", "shifted_plan", "schedule_from_plan",
+__all__ = ["Algorithm1", "Numbers", "initial_schedule", "shifted_plan", "schedule_from_plan",
            "reference_schedule", "chord_margin", "rollout", "schedule_change"]
 
-#: State columns whose change measures the convergence of iterated scheduling: vx, vy, psi, omega.
-_CHANGE_STATES = (2, 3, 4, 5)
+#: Numbers per obstacle in :meth:`Algorithm1.scene`.
+_OBSTACLE = 9
+
+
+def _schedule(states: Any, inputs: Any, vx_min: float) -> tuple[Any, Any, Any, Any]:
+    """``(vx, vy, delta, psi)`` of steps ``0..N-1`` of a plan, the speed clipped to ``vx_min``."""
+    N = inputs.shape[0]
+    xp = namespace(states)
+    return xp.maximum(states[:N, 2], vx_min), states[:N, 3], inputs[:, 0], states[:N, 4]
+
+
+def _reference(z: Any, u_prev: Any, z_ref: Any, vx_min: float) -> tuple[Any, Any, Any, Any]:
+    """The reference schedule: ``p_{0|k}`` from the measurement and ``u_{k-1}``, the reference after."""
+    N = z_ref.shape[0] - 1
+    xp = namespace(z, z_ref)
+    return (xp.maximum(xp.concat([z[2], z_ref[1:N, 2]]), vx_min), xp.concat([z[3], z_ref[1:N, 3]]),
+            u_prev[0] + 0.0 * z_ref[:N, 2], xp.concat([z[4], z_ref[1:N, 4]]))
 
 
 def initial_schedule(z0: np.ndarray, u_prev: np.ndarray, horizon: int, vx_min: float) -> np.ndarray:
@@ -92,8 +114,8 @@ def initial_schedule(z0: np.ndarray, u_prev: np.ndarray, horizon: int, vx_min: f
     numpy.ndarray, shape (horizon, 4)
         The frozen schedule, speed clipped to ``>= vx_min`` (m/s).
     """
-    p = np.array([max(float(z0[2]), vx_min), float(z0[3]), float(u_prev[0]), float(z0[4])])
-    return np.tile(p, (horizon, 1))
+    return schedule_from_plan(np.tile(np.asarray(z0, float), (horizon + 1, 1)),
+                              np.tile(np.asarray(u_prev, float), (horizon, 1)), vx_min)
 
 
 def shifted_plan(states: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -128,48 +150,32 @@ def schedule_from_plan(states: np.ndarray, inputs: np.ndarray, vx_min: float) ->
     -------
     numpy.ndarray, shape (N, 4)
     """
-    N = inputs.shape[0]
-    p = np.empty((N, 4))
-    p[:, :2] = states[:N, 2:4]  # vx, vy
-    p[:, 2] = inputs[:, 0]  # delta
-    p[:, 3] = states[:N, 4]  # psi
-    np.maximum(p[:, 0], vx_min, out=p[:, 0])
-    return p
+    return np.column_stack(_schedule(np.asarray(states, float), np.asarray(inputs, float), vx_min))
 
 
 def reference_schedule(z: np.ndarray, u_prev: np.ndarray, z_ref: np.ndarray, vx_min: float) -> np.ndarray:
     """``p_{0|k}`` from the measurement and ``u_{k-1}``; ``(vx_ref, vy_ref, delta_{k-1}, psi_ref)`` after.
 
-    Parameters
-    ----------
-    z : numpy.ndarray, shape (6,)
-        Measured state.
-    u_prev : numpy.ndarray, shape (2,)
-    z_ref : numpy.ndarray, shape (N + 1, 6)
-        Reference window.
-    vx_min : float
-        Lower clip of the scheduled speed, m/s.
-
     Returns
     -------
     numpy.ndarray, shape (N, 4)
+        For ``z_ref`` of shape (N + 1, 6).
     """
-    N = len(z_ref) - 1
-    p = np.empty((N, 4))
-    p[:, 0], p[:, 1], p[:, 2], p[:, 3] = z_ref[:N, 2], z_ref[:N, 3], u_prev[0], z_ref[:N, 4]
-    p[0] = [z[2], z[3], u_prev[0], z[4]]
-    np.maximum(p[:, 0], vx_min, out=p[:, 0])
-    return p
+    return np.column_stack(_reference(np.asarray(z, float), np.asarray(u_prev, float), np.asarray(z_ref, float),
+                                      vx_min))
 
 
-def chord_margin(radius: float, step_length: float | np.ndarray) -> float | np.ndarray:
+def chord_margin(radius: Any, step_length: Any) -> Any:
     """Radius increase that keeps a chord of length ``step_length`` between two samples out of the disc.
 
     Two samples at distance ``>= r'`` from the centre, ``L`` apart, span a chord whose points
     are at distance ``>= sqrt(r'^2 - L^2 / 4)``; with ``r' = sqrt(r^2 + L^2 / 4)`` the chord
     cannot enter the disc of radius ``r``. Returns ``r' - r`` (m), element-wise.
     """
-    return np.sqrt(radius**2 + 0.25 * np.asarray(step_length, dtype=float) ** 2) - radius
+    xp = namespace(step_length)
+    if xp is NUMPY:
+        step_length = np.asarray(step_length, dtype=float)
+    return xp.sqrt(radius**2 + 0.25 * step_length**2) - radius
 
 
 def rollout(z0: np.ndarray, inputs: np.ndarray, problem: ControlProblem) -> np.ndarray:
@@ -190,44 +196,39 @@ def rollout(z0: np.ndarray, inputs: np.ndarray, problem: ControlProblem) -> np.n
     return np.array(out)
 
 
-def schedule_change(states_a: np.ndarray, inputs_a: np.ndarray, states_b: np.ndarray, inputs_b: np.ndarray) -> float:
-    """Largest change of the scheduling variables between two trajectories (m/s, rad, rad/s)."""
-    N = len(inputs_a)
-    ds = np.abs(states_a[:N, list(_CHANGE_STATES)] - states_b[:N, list(_CHANGE_STATES)])
-    return float(max(ds.max(), np.abs(inputs_a[:, 0] - inputs_b[:, 0]).max()))
+def schedule_change(states: np.ndarray, inputs: np.ndarray, qp: StageQP, vx_min: float) -> float:
+    """Largest change of the schedule ``(vx, vy, delta, psi)`` from a QP's to a plan's (m/s, rad).
+
+    The plan's schedule (:func:`schedule_from_plan`, clipped to ``vx_min`` as the QP's was) against
+    the one the QP's model was built on (``qp.schedule``): iterated scheduling stops when it is
+    below ``scheduling_tolerance``.
+    """
+    return float(np.abs(schedule_from_plan(states, inputs, vx_min) - qp.schedule).max())
 
 
 @dataclass
-class Schedule:
-    """A scheduled trajectory of one sample.
+class Numbers:
+    """Every number of Problem 2 at one sample, as vectors over the steps (:meth:`Algorithm1.numbers`).
 
-    Attributes
-    ----------
-    p : numpy.ndarray, shape (N, 4)
-        ``p_{i|k} = (vx, vy, delta, psi)`` (speed clipped to ``vx_min``).
-    states : numpy.ndarray, shape (N + 1, 6)
-        ``z_bar_{i|k}``: the shifted plan (the measurement, held, without one) with
-        ``(vx, vy, psi)`` of ``p``.
-    inputs : numpy.ndarray, shape (N, 2)
-        ``u_bar_{i|k}`` with ``delta`` of ``p``.
+    NumPy arrays or CasADi symbols; ``A``, ``B`` and ``c`` are the *discrete* model's entries by index
+    (Euler), or the continuous model's when ``discrete`` is false (the zero-order hold is applied
+    afterwards, in NumPy). Positions are centred on the measured one.
     """
 
-    p: np.ndarray
-    states: np.ndarray
-    inputs: np.ndarray
-
-
-@dataclass
-class Rows:
-    """The constraint rows of one sample in world coordinates (eq. 6 and eq. 8), ``i = 1..N``."""
-
-    road_normal: np.ndarray
-    road_upper: np.ndarray
-    road_lower: np.ndarray
-    obs_a: np.ndarray
-    obs_b: np.ndarray
-    obs_c: np.ndarray
-    obs_active: np.ndarray
+    p: tuple  # (vx, vy, delta, psi), steps 0..N-1
+    A: dict
+    B: dict
+    c: dict
+    discrete: bool
+    z0: list
+    u_prev: Any
+    z_ref: Any
+    origin: tuple
+    box: list
+    road: tuple  # (n_x, n_y, upper, lower), steps 1..N
+    obstacles: list  # per obstacle (a, b, c, active), steps 1..N
+    trust_states: tuple  # (vx, vy, psi), steps 0..N
+    trust_inputs: Any  # delta, steps 0..N-1
 
 
 class Algorithm1:
@@ -239,6 +240,12 @@ class Algorithm1:
         Scenario data; the options come from ``problem.mpc`` (``schedule_relaxation``,
         ``activation_band``, ``initial_schedule``, ``embedding``, ``discretization``,
         ``sampling_margin``, ``path_margin``, ``safety_margin``).
+    compiled : bool, optional
+        Evaluate :meth:`numbers` through one compiled CasADi function (:mod:`.kernel`) instead of
+        NumPy; default: whenever the discretisation is Euler (the zero-order hold's matrix
+        exponential stays in NumPy).
+    fused : object, optional
+        A backend's form of the QP to compute in the same function (:class:`.kernel.StageKernel`).
 
     Attributes
     ----------
@@ -250,7 +257,7 @@ class Algorithm1:
         The schedule of the last solved QP (the relaxation's ``p^used``).
     """
 
-    def __init__(self, problem: ControlProblem) -> None:
+    def __init__(self, problem: ControlProblem, compiled: bool | None = None, fused=None) -> None:
         self.problem = problem
         mpc = problem.mpc
         self.layout = QPLayout.from_problem(problem)
@@ -262,11 +269,31 @@ class Algorithm1:
             _road_direction(ob, problem.reference)
             if max(side_gaps(ob, problem.reference, problem.width_right, problem.width_left, self.margin)) < 0.0
             else None for ob in problem.obstacles)
+        self.scene = self._scene()
         self.reset()
+        self.kernel = None
+        if compiled is None:
+            compiled = mpc.discretization == "euler"
+        if compiled:
+            from .kernel import StageKernel
+
+            self.kernel = StageKernel(self, extra=fused)
 
     @property
     def horizon(self) -> int:
         return self.problem.mpc.horizon
+
+    def _scene(self) -> np.ndarray:
+        """The scenario's numbers :meth:`numbers` reads (inputs of the compiled kernel, so one kernel serves
+        every scenario of the same size and settings): ``R_1``, ``R_2``, the position box, then per obstacle
+        ``x, y, vx, vy, radius, side, blocked, t_x, t_y`` (``t`` the road direction at a blocking one)."""
+        p = self.problem
+        out = [p.width_right, p.width_left, *p.position_bounds]
+        for ob, side, direction in zip(p.obstacles, self.sides, self.blocked, strict=True):
+            t_x, t_y = (0.0, 0.0) if direction is None else (float(direction[0]), float(direction[1]))
+            out += [ob.x, ob.y, getattr(ob, "vx", 0.0), getattr(ob, "vy", 0.0), ob.radius, float(side),
+                    float(direction is not None), t_x, t_y]
+        return np.array(out, dtype=float)
 
     def reset(self) -> None:
         """Forget the previous plan (the next step is treated as ``k = 0``)."""
@@ -275,137 +302,203 @@ class Algorithm1:
         self.used_schedule: np.ndarray | None = None
         self.failures_in_a_row = 0
 
-    # ------------------------------------------------------------------ schedule
-    def schedule(self, k: int, z: np.ndarray, u_prev: np.ndarray) -> Schedule:
-        """Algorithm 1's schedule of sample ``k`` (lines 1 and 4, with the relaxation)."""
-        mpc = self.problem.mpc
-        if self.plan_states is None and mpc.initial_schedule == "reference":
-            p = reference_schedule(z, u_prev, self.problem.window(k), mpc.vx_min)
-        elif self.plan_states is None:
-            p = initial_schedule(z, u_prev, self.horizon, mpc.vx_min)
-        else:
-            p = schedule_from_plan(self.plan_states, self.plan_inputs, mpc.vx_min)
-            w = mpc.schedule_relaxation
-            if w > 0.0 and self.used_schedule is not None:
-                previous = np.concatenate((self.used_schedule[1:], self.used_schedule[-1:]))
-                p = w * previous + (1.0 - w) * p
-        self.used_schedule = p
-        return self.trajectory(p, z, u_prev)
+    # ------------------------------------------------------------------ the numbers of a sample
+    def numbers(self, z: Any, u_prev: Any, z_ref: Any, plan_states: Any, plan_inputs: Any, used: Any, w: Any,
+                use_reference: Any, has_plan: Any, t: Any, scene: Any, discrete: bool = True) -> Numbers:
+        """Every number of Problem 2 at one sample (the module notes, written once).
 
-    def reference_schedule(self, k: int, z: np.ndarray, u_prev: np.ndarray) -> Schedule:
-        """The reference schedule of sample ``k`` (module notes), for the policy's retry."""
-        return self.trajectory(reference_schedule(z, u_prev, self.problem.window(k), self.problem.mpc.vx_min),
-                               z, u_prev)
+        Parameters
+        ----------
+        z, u_prev : (6,), (2,)
+            Measured state and the input applied at ``k - 1``.
+        z_ref : (N + 1, 6)
+            Reference window.
+        plan_states, plan_inputs : (N + 1, 6), (N, 2)
+            The plan the schedule comes from: the shifted previous plan (the measurement and
+            ``u_prev``, held, at ``k = 0``), or a QP's solution when re-scheduling.
+        used : (N, 4)
+            The schedule of the previous QP (the relaxation's ``p^used``; unused when ``w = 0``).
+        w : scalar
+            Schedule relaxation weight (0 without a previous schedule or when re-scheduling).
+        use_reference : scalar 0/1
+            Take the reference schedule instead (the policy's retry, or ``initial_schedule``).
+        has_plan : scalar 0/1
+            Whether ``plan_states`` is a plan (activation rule 2) or the held measurement.
+        t : scalar
+            Time of sample ``k``, s (where a moving obstacle is).
+        scene : sequence
+            The scenario's data (:meth:`scene`): road widths, position box, and per obstacle its centre,
+            velocity, radius, free side, whether it blocks the road and the road direction there.
+        discrete : bool
+            Return the Euler model of eq. (13) (else the continuous entries, for a zero-order hold).
 
-    def trajectory(self, p: np.ndarray, z: np.ndarray, u_prev: np.ndarray) -> Schedule:
-        """The scheduled trajectory of ``p``: the shifted plan (or ``z``, held) with ``p``'s entries."""
-        N = self.horizon
-        if self.plan_states is None:
-            states, inputs = np.tile(z, (N + 1, 1)), np.tile(u_prev, (N, 1))
-        else:
-            states, inputs = self.plan_states.copy(), self.plan_inputs.copy()
-        states[:N, 2], states[:N, 3], states[:N, 4] = p[:, 0], p[:, 1], p[:, 3]
-        inputs[:, 0] = p[:, 2]
-        return Schedule(p=p, states=states, inputs=inputs)
-
-    def rescheduled(self, states: np.ndarray, inputs: np.ndarray) -> Schedule:
-        """The schedule of iterated scheduling: taken from a plan (its speed clipped to ``vx_min``)."""
-        return Schedule(p=schedule_from_plan(states, inputs, self.problem.mpc.vx_min), states=states, inputs=inputs)
-
-    # ------------------------------------------------------------------ constraint rows
-    def rows(self, k: int, schedule: Schedule) -> Rows:
-        """Road rows of eq. (6) and obstacle rows of eq. (8) of sample ``k`` (module notes)."""
-        problem, mpc, N = self.problem, self.problem.mpc, self.horizon
-        z_ref = problem.window(k)
-        # road band of eq. (6) for i = 1..N: c_2 <= n_i . (X_i, Y_i) <= c_1
-        sin_r, cos_r = np.sin(z_ref[1:, 4]), np.cos(z_ref[1:, 4])
-        normal = np.stack((-sin_r, cos_r), axis=1)  # left normal (a, b)
-        nr = cos_r * z_ref[1:, 1] - sin_r * z_ref[1:, 0]
-        n_obs = len(problem.obstacles)
-        a, b = np.zeros((n_obs, N)), np.zeros((n_obs, N))
-        c, active = np.full((n_obs, N), -1.0), np.zeros((n_obs, N), dtype=bool)
-        rows = Rows(normal, nr + problem.width_left, nr - problem.width_right, a, b, c, active)
-        if not n_obs:
-            return rows
-        plan_xy = None if self.plan_states is None else self.plan_states[:, :2]
-        # scheduled speed of step i (schedule row i-1 -> step i) and one sample of travel
-        step_length = np.append(schedule.p[1:, 0], schedule.p[-1, 0]) * mpc.ts
-        X_ref, Y_ref, psi_ref = z_ref[1:, 0], z_ref[1:, 1], z_ref[1:, 4]
-        for j, (ob, side) in enumerate(zip(problem.obstacles, self.sides, strict=True)):
-            disc = ob.radius + self.margin  # the disc as the scenario gives it
-            margin = self.margin + (chord_margin(disc, step_length) if mpc.sampling_margin else 0.0)
-            on = np.hypot(X_ref - ob.x, Y_ref - ob.y) < disc  # rule 1 (the paper)
-            if plan_xy is not None:  # rule 2: the scheduled position is within the band
-                band = mpc.activation_band + step_length
-                on |= np.hypot(plan_xy[1:, 0] - ob.x, plan_xy[1:, 1] - ob.y) <= ob.radius + margin + band
-            if not on.any():
-                continue
-            direction = self.blocked[j]
-            if direction is not None:  # blocked road: the rear tangent on every step
-                a[j], b[j] = -direction
-                c[j] = -float(direction @ ob.center) + ob.radius + margin
-                active[j] = True
-                continue
-            a_j, b_j, c_j = tangent_halfspaces(ob, X_ref, Y_ref, psi_ref, side, margin)
-            a[j], b[j], c[j] = np.where(on, a_j, 0.0), np.where(on, b_j, 0.0), np.where(on, c_j, -1.0)
-            active[j] = on
-        return rows
-
-    # ------------------------------------------------------------------ Problem 2
-    def data(self, k: int, z: np.ndarray, u_prev: np.ndarray) -> StageQP:
-        """Algorithm 1's QP of sample ``k``: :meth:`schedule`, :meth:`rows` and :meth:`stage_qp` in one call."""
-        schedule = self.schedule(k, z, u_prev)
-        return self.stage_qp(k, z, u_prev, schedule, self.rows(k, schedule))
-
-    def stage_qp(self, k: int, z: np.ndarray, u_prev: np.ndarray, schedule: Schedule, rows: Rows) -> StageQP:
-        """Every number of Problem 2 at sample ``k`` for one schedule, centred on the measured position.
-
-        The prediction model is ``problem.mpc.embedding`` at the scheduled trajectory
-        (:func:`mpcbook.prediction.prediction_models`; the secant's anchors are the reference
-        headings). With ``path_margin``, each active obstacle row is moved out by how far the
-        continuous path under the held input can leave the predicted chord within a sample,
-        ``ts^2/2 |acc_i|`` (Euler, whose chord is the tangent at ``z_i``) or ``ts^2/8 |acc_i|``
-        (zero-order hold, whose chord joins two points of the path), ``acc_i`` the planar
-        acceleration of eq. (3) at the schedule (longitudinal ``a``, lateral
-        ``vy_dot + omega vx``); the row of step ``i`` takes the larger of its two intervals. The
-        position of step 1 is fixed by the measurement (eq. 13 has ``X_1, Y_1`` independent of
-        ``u_0``), so its rows are moved only as far as that position allows: a margin there can
-        only make a hard QP infeasible, never move the car.
+        Notes
+        -----
+        The arguments are NumPy arrays or CasADi symbols; :mod:`mpcbook.arrays` picks the
+        operations, so this one function is the reference (NumPy) and the compiled kernel.
         """
         problem, mpc, N = self.problem, self.problem.mpc, self.horizon
-        z_ref = problem.window(k)
-        model = prediction_models(mpc.embedding, schedule.states, schedule.inputs, mpc.ts,
-                                  anchors=z_ref[:N, 4], params=problem.vehicle, method=mpc.discretization,
-                                  vx_min=mpc.vx_min)
-        obs_c = rows.obs_c
-        if mpc.path_margin and rows.obs_active.any():
-            Z = np.array(schedule.states[:N])
-            Z[:, 2] = np.maximum(Z[:, 2], mpc.vx_min)
-            f = dynamics(Z.T, schedule.inputs.T, problem.vehicle)  # (6, N), eq. (3) row by row
-            lateral = f[3] + Z[:, 5] * Z[:, 2]
+        xp = namespace(z, plan_states, z_ref)
+        ts, vx_min = mpc.ts, mpc.vx_min
+        # Algorithm 1's schedule: the plan's, relaxed towards the previous one, or the reference's
+        planned = _schedule(plan_states, plan_inputs, vx_min)
+        relaxed = tuple(w * xp.concat([used[1:, j], used[-1:, j]]) + (1.0 - w) * planned[j] for j in range(4))
+        reference = _reference(z, u_prev, z_ref, vx_min)
+        p = tuple(xp.where(use_reference, reference[j], relaxed[j]) for j in range(4))
+        vx, vy, delta, psi = p
+        # the scheduled trajectory (z_bar, u_bar), steps 0..N-1
+        zbar = [plan_states[:N, 0], plan_states[:N, 1], vx, vy, psi, plan_states[:N, 5]]
+        ubar = [delta, plan_inputs[:, 1]]
+        # prediction model (14b) of the chosen embedding at the schedule; Euler discretisation, eq. (13)
+        A, B, c = model_entries(mpc.embedding, zbar, ubar, z_ref[:N, 4], problem.vehicle)
+        if discrete:
+            A = {index: ts * a for index, a in A.items()}
+            for r in range(6):
+                A[(r, r)] = A.get((r, r), 0.0) + 1.0
+            B = {index: ts * b for index, b in B.items()}
+            c = {r: ts * v for r, v in c.items()}
+        # road band of eq. (6), steps 1..N: c_2 <= n . (X, Y) <= c_1
+        width_right, width_left = scene[0], scene[1]
+        sin_r, cos_r = xp.sin(z_ref[1:, 4]), xp.cos(z_ref[1:, 4])
+        nr = cos_r * z_ref[1:, 1] - sin_r * z_ref[1:, 0]
+        road = (-sin_r, cos_r, nr + width_left, nr - width_right)
+        # obstacle rows of eq. (8), steps 1..N (module notes)
+        step_length = xp.concat([vx[1:], vx[-1:]]) * ts  # one sample of travel at the scheduled speed
+        steps = np.arange(1, N + 1) * ts
+        X_ref, Y_ref, psi_ref = z_ref[1:, 0], z_ref[1:, 1], z_ref[1:, 4]
+        obstacles = []
+        for j in range(len(problem.obstacles)):
+            x_o, y_o, vx_o, vy_o, radius, side, blocked, t_x, t_y = (scene[6 + _OBSTACLE * j + i]
+                                                                       for i in range(_OBSTACLE))
+            cx, cy = x_o + vx_o * (t + steps), y_o + vy_o * (t + steps)  # the centre at each step
+            disc = radius + self.margin  # the disc as the scenario gives it
+            margin = self.margin + (chord_margin(disc, step_length) if mpc.sampling_margin else 0.0 * step_length)
+            on = xp.sqrt((X_ref - cx) ** 2 + (Y_ref - cy) ** 2) < disc  # rule 1 (the paper)
+            near = xp.sqrt((plan_states[1:, 0] - cx) ** 2 + (plan_states[1:, 1] - cy) ** 2)
+            on = xp.logical_or(on, xp.logical_and(has_plan, near <= radius + margin + mpc.activation_band
+                                                  + step_length))  # rule 2
+            a_j, b_j, c_j = tangent_rows(cx, cy, radius + margin, X_ref, Y_ref, psi_ref, side)
+            # a blocked road: the rear tangent t . (p - centre) <= -(r + margin) on every step once any fires
+            any_on = xp.logical_or(xp.any(on), 0.0 * margin > 1.0)
+            active = xp.where(blocked, any_on, on)
+            a_j = xp.where(blocked, -t_x + 0.0 * margin, a_j)
+            b_j = xp.where(blocked, -t_y + 0.0 * margin, b_j)
+            c_j = xp.where(blocked, -(t_x * cx + t_y * cy) + radius + margin, c_j)
+            obstacles.append((xp.where(active, a_j, 0.0), xp.where(active, b_j, 0.0), xp.where(active, c_j, -1.0),
+                              active))
+        # the path margin: rows moved out by the in-sample deviation of the path (Algorithm1.data)
+        if mpc.path_margin and obstacles:
+            zc = list(zbar)
+            f = rhs(zc, ubar, problem.vehicle)  # eq. (3), steps 0..N-1
+            lateral = f[3] + zbar[5] * zbar[2]
             factor = 0.5 if mpc.discretization == "euler" else 0.125
-            dev = factor * mpc.ts**2 * np.hypot(schedule.inputs[:, 1], lateral)  # interval i -> i+1
-            per_step = np.maximum(dev, np.append(dev[1:], 0.0))  # step i = 1..N: intervals i-1 and i
-            shift = np.hypot(rows.obs_a, rows.obs_b) * per_step[None, :]
-            z1 = model.A[0] @ z + model.B[0] @ schedule.inputs[0] + model.c[0]
-            slack_1 = rows.obs_a[:, 0] * z1[0] + rows.obs_b[:, 0] * z1[1] - rows.obs_c[:, 0]
-            shift[:, 0] = np.clip(slack_1, 0.0, shift[:, 0])
-            obs_c = np.where(rows.obs_active, rows.obs_c + shift, rows.obs_c)
-        # centre on the measured position (module notes of .qp); inactive rows stay 0 >= -1
-        o = np.array(z[:2], dtype=float)
-        z0 = np.array(z, dtype=float)
-        z0[:2] = 0.0
-        ref = np.array(z_ref)
-        ref[:, :2] -= o
-        obs_c = np.where(rows.obs_active, obs_c - (rows.obs_a * o[0] + rows.obs_b * o[1]), obs_c)
-        road_shift = rows.road_normal @ o
-        box = np.asarray(problem.position_bounds, dtype=float) - np.array([o[0], o[0], o[1], o[1]])
-        return StageQP(origin=o, z0=z0, A=model.A, B=model.B, c=model.c, z_ref=ref, u_prev=np.array(u_prev, float),
-                       box=box, road_normal=rows.road_normal, road_upper=rows.road_upper - road_shift,
-                       road_lower=rows.road_lower - road_shift, obs_a=rows.obs_a, obs_b=rows.obs_b, obs_c=obs_c,
-                       obs_active=rows.obs_active, schedule=schedule.p,
-                       trust_states=schedule.states[:, list(TRUST_STATES)].copy(),
-                       trust_inputs=schedule.inputs[:, 0].copy())
+            dev = factor * ts**2 * xp.sqrt(ubar[1] ** 2 + lateral**2)  # interval i -> i+1
+            per_step = xp.maximum(dev, xp.concat([dev[1:], 0.0 * dev[-1:]]))  # step i: intervals i-1 and i
+            z1 = self._first_position(A, B, c, z, ubar, discrete)
+            moved = []
+            for a_j, b_j, c_j, active in obstacles:
+                shift = xp.sqrt(a_j**2 + b_j**2) * per_step
+                slack_1 = a_j[0] * z1[0] + b_j[0] * z1[1] - c_j[0]
+                shift = xp.concat([xp.clip(slack_1, 0.0, shift[0]), shift[1:]])
+                moved.append((a_j, b_j, xp.where(active, c_j + shift, c_j), active))
+            obstacles = moved
+        # centred on the measured position (module notes of .qp); inactive rows stay 0 >= -1
+        oX, oY = z[0], z[1]
+        centred = []
+        for a_j, b_j, c_j, active in obstacles:
+            centred.append((a_j, b_j, xp.where(active, c_j - (a_j * oX + b_j * oY), c_j), active))
+        road_shift = road[0] * oX + road[1] * oY
+        bounds = scene[2:6]
+        return Numbers(
+            p=p, A=A, B=B, c=c, discrete=discrete, z0=[0.0 * z[0], 0.0 * z[1], z[2], z[3], z[4], z[5]], u_prev=u_prev,
+            z_ref=(z_ref[:, 0] - oX, z_ref[:, 1] - oY, z_ref[:, 2], z_ref[:, 3], z_ref[:, 4], z_ref[:, 5]),
+            origin=(oX, oY), box=[bounds[0] - oX, bounds[1] - oX, bounds[2] - oY, bounds[3] - oY],
+            road=(road[0], road[1], road[2] - road_shift, road[3] - road_shift), obstacles=centred,
+            trust_states=tuple(xp.concat([p_j, plan_states[N:, col]]) for p_j, col in ((vx, 2), (vy, 3), (psi, 4))),
+            trust_inputs=delta)
+
+    def _first_position(self, A: dict, B: dict, c: dict, z: Any, ubar: list, discrete: bool) -> tuple[Any, Any]:
+        """``(X_1, Y_1)`` of the prediction from the measurement under the schedule's first input."""
+        if not discrete:  # zero-order hold: the matrix exponential, in NumPy
+            Ad, Bd, cd = discretize(_step_matrix(A, (6, 6)), _step_matrix(B, (6, 2)), self.problem.mpc.ts, "zoh",
+                                    _step_matrix({(r,): v for r, v in c.items()}, (6,)))
+            z1 = Ad @ np.asarray(z, float) + Bd @ np.array([_at(ubar[0], 0), _at(ubar[1], 0)]) + cd
+            return z1[0], z1[1]
+        out = []
+        for r in (0, 1):
+            value = _at(c.get(r, 0.0), 0)
+            for (i, j), a in A.items():
+                if i == r:
+                    value = value + _at(a, 0) * z[j]
+            for (i, j), b in B.items():
+                if i == r:
+                    value = value + _at(b, 0) * _at(ubar[j], 0)
+            out.append(value)
+        return out[0], out[1]
+
+    # ------------------------------------------------------------------ a sample's QP
+    def data(self, k: int, z: np.ndarray, u_prev: np.ndarray, states: np.ndarray | None = None,
+             inputs: np.ndarray | None = None, reference: bool = False) -> StageQP:
+        """The QP of sample ``k``: Algorithm 1's schedule, or the reference's, or one taken from a plan.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        z, u_prev : numpy.ndarray
+            Measured state and the input applied at ``k - 1``.
+        states, inputs : numpy.ndarray, optional
+            Re-schedule from this plan (iterated scheduling): no shift, no relaxation.
+        reference : bool
+            Schedule on the reference (the policy's retry); also at ``k = 0`` with
+            ``initial_schedule = "reference"``.
+
+        Notes
+        -----
+        Algorithm 1's own schedule (no ``states``, ``reference`` false) also records the schedule
+        as ``used_schedule``, the relaxation's memory.
+        """
+        problem, mpc, N = self.problem, self.problem.mpc, self.horizon
+        z = np.asarray(z, dtype=float)
+        u_prev = np.asarray(u_prev, dtype=float)
+        has_plan = self.plan_states is not None or states is not None
+        use_reference = reference
+        if states is not None:
+            plan_states, plan_inputs, w = np.asarray(states, float), np.asarray(inputs, float), 0.0
+        elif self.plan_states is None:
+            plan_states, plan_inputs, w = np.tile(z, (N + 1, 1)), np.tile(u_prev, (N, 1)), 0.0
+            use_reference = reference or mpc.initial_schedule == "reference"
+        else:
+            plan_states, plan_inputs = self.plan_states, self.plan_inputs
+            w = mpc.schedule_relaxation if self.used_schedule is not None else 0.0
+        used = self.used_schedule if self.used_schedule is not None else np.zeros((N, 4))
+        z_ref = problem.window(k)
+        t = k * mpc.ts
+        if self.kernel is not None:
+            qp = self.kernel(z, u_prev, z_ref, plan_states, plan_inputs, used, w, use_reference, has_plan, t)
+        else:
+            qp = self.stage_qp(self.numbers(z, u_prev, z_ref, plan_states, plan_inputs, used, w, bool(use_reference),
+                                            bool(has_plan), t, self.scene, discrete=mpc.discretization == "euler"))
+        if states is None and not reference:
+            self.used_schedule = qp.schedule
+        return qp
+
+    def stage_qp(self, n: Numbers) -> StageQP:
+        """The :class:`~.qp.StageQP` of NumPy-evaluated :class:`Numbers` (the zero-order hold applied here)."""
+        mpc, N = self.problem.mpc, self.horizon
+        A, B = assemble(n.A, (6, 6), (N,)), assemble(n.B, (6, 2), (N,))
+        c = assemble({(r,): v for r, v in n.c.items()}, (6,), (N,))
+        if not n.discrete:
+            A, B, c = discretize(A, B, mpc.ts, mpc.discretization, c)
+        n_obs = len(n.obstacles)
+        obs = [np.array([row[i] for row in n.obstacles], dtype=float).reshape(n_obs, N) for i in range(3)]
+        active = np.array([row[3] for row in n.obstacles], dtype=bool).reshape(n_obs, N)
+        return StageQP(origin=np.array(n.origin, float), z0=np.array(n.z0, float), A=A, B=B, c=c,
+                       z_ref=np.column_stack(n.z_ref), u_prev=np.array(n.u_prev, float), box=np.array(n.box, float),
+                       road_normal=np.column_stack(n.road[:2]), road_upper=np.asarray(n.road[2], float),
+                       road_lower=np.asarray(n.road[3], float), obs_a=obs[0], obs_b=obs[1], obs_c=obs[2],
+                       obs_active=active, schedule=np.column_stack(n.p),
+                       trust_states=np.column_stack(n.trust_states), trust_inputs=np.array(n.trust_inputs, float))
 
     def trust_region_violation(self, qp: StageQP, states: np.ndarray, inputs: np.ndarray) -> float:
         """How far a plan leaves the trust region around the schedule it was built on (m/s or rad)."""
@@ -458,6 +551,20 @@ class Algorithm1:
         self.accept(states, inputs)
         self.failures_in_a_row = failures
         return u, states, inputs
+
+
+def _at(value: Any, i: int) -> Any:
+    """Entry ``i`` of a vector over the steps; a constant entry (a number) stays itself."""
+    shape = getattr(value, "shape", ())
+    return value[i] if shape not in ((), (1, 1)) else value
+
+
+def _step_matrix(entries: dict, shape: tuple[int, ...]) -> np.ndarray:
+    """The NumPy matrix of the first step's entries."""
+    out = np.zeros(shape)
+    for index, value in entries.items():
+        out[index] = _at(value, 0)
+    return out
 
 
 def _road_direction(obstacle, reference: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ one input per sample with :meth:`Controller.step`. The closed loop
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from ..constraints import Obstacle
 from ..params import MPCParams, VehicleParams
+from ..reference import horizon_window
 
 __all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "admissible_input",
            "fallback_input"]
@@ -59,9 +61,7 @@ class ControlProblem:
     position_bounds: tuple[float, float, float, float] = (-np.inf, np.inf, -np.inf, np.inf)
 
     def window(self, k: int) -> np.ndarray:
-        """Reference rows ``k .. k + N`` (end of road: last row repeated), shape (N + 1, 6)."""
-        from ..reference import horizon_window
-
+        """Reference rows ``k .. k + N`` (end of road: last row repeated), shape (N + 1, 6), a copy."""
         return horizon_window(self.reference, k, self.mpc.horizon)
 
 
@@ -120,11 +120,15 @@ def admissible_input(u: np.ndarray, u_prev: np.ndarray, mpc: MPCParams) -> np.nd
     numpy.ndarray, shape (2,)
         The admissible input; when ``u_prev`` lies outside the bounds, the bound wins.
     """
-    lo = np.maximum(mpc.input_lower, u_prev - mpc.input_rate)
-    hi = np.minimum(mpc.input_upper, u_prev + mpc.input_rate)
-    lo = np.minimum(lo, mpc.input_upper)  # u_prev outside the bounds: the bound wins
-    u = np.where(np.isfinite(u), u, 0.0)
-    return np.clip(u, lo, np.maximum(lo, hi))
+    # two entries: plain floats are several times faster than NumPy calls here (a step's hot path)
+    bounds = ((-mpc.delta_max, mpc.delta_max, mpc.ddelta_max), (mpc.a_min, mpc.a_max, mpc.da_max))
+    out = np.empty(2)
+    for i, (lower, upper, rate) in enumerate(bounds):
+        value, previous = float(u[i]), float(u_prev[i])
+        lo = min(max(lower, previous - rate), upper)  # u_prev outside the bounds: the bound wins
+        hi = max(lo, min(upper, previous + rate))
+        out[i] = min(max(value if math.isfinite(value) else 0.0, lo), hi)
+    return out
 
 
 def fallback_input(u_prev: np.ndarray, mpc: MPCParams) -> np.ndarray:

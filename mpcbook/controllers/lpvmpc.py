@@ -35,6 +35,7 @@ import numpy as np
 from .algorithm1 import Algorithm1
 from .backends import BACKENDS, CvxpyBackend, make_backend
 from .base import ControlProblem, ControlStep
+from .qp import QPLayout
 from .receding import RecedingHorizon
 
 __all__ = ["LPVMPC"]
@@ -68,11 +69,12 @@ class LPVMPC:
             raise ValueError(f"solver: must be one of {', '.join(map(repr, BACKENDS))} for the lpvmpc, got {solver!r}")
         self.problem = problem
         self.solver = solver
-        self.algorithm = Algorithm1(problem)
+        layout = QPLayout.from_problem(problem)
         tol = problem.mpc.solver_tolerance
-        self.backend = make_backend(solver, self.algorithm.layout, tol)
-        backup = None if solver == "clarabel" else (lambda: CvxpyBackend(self.algorithm.layout, "clarabel",
-                                                                         tolerance=tol))
+        self.backend = make_backend(solver, layout, tol)
+        # a backend with its own compiled form of the QP (the condensed one) is fused into Algorithm 1's kernel
+        self.algorithm = Algorithm1(problem, fused=getattr(self.backend, "fused", None))
+        backup = None if solver == "clarabel" else (lambda: CvxpyBackend(layout, "clarabel", tolerance=tol))
         self.policy = RecedingHorizon(self.algorithm, self.backend, backup)
 
     def step(self, k: int, z: np.ndarray, u_prev: np.ndarray) -> ControlStep:

@@ -174,6 +174,16 @@ class StageQP:
         Centre of the trust region on ``(vx, vy, psi)`` (the scheduled trajectory).
     trust_inputs : numpy.ndarray, shape (N,)
         Its centre on ``delta``.
+    flat : numpy.ndarray or None
+        When the QP was computed by the compiled kernel (:mod:`.kernel`): the one vector every
+        field above is a view of (:func:`.kernel.stage_fields` gives its layout); a backend that
+        compiles its own form of the QP reads it without copying.
+
+    Notes
+    -----
+    :meth:`from_flat` makes a QP whose fields are views of ``flat``, each created on first use:
+    a step of the condensed backend reads four of the nineteen, and every view costs a
+    microsecond or more.
     """
 
     origin: np.ndarray
@@ -194,11 +204,39 @@ class StageQP:
     schedule: np.ndarray
     trust_states: np.ndarray
     trust_inputs: np.ndarray
+    flat: np.ndarray | None = None
+
+    @classmethod
+    def from_flat(cls, flat: np.ndarray, fields: dict) -> StageQP:
+        """A QP whose fields are views of ``flat`` in the layout ``fields`` (name -> ``view(flat)``), made lazily."""
+        qp = object.__new__(cls)
+        qp.__dict__["flat"] = flat
+        qp.__dict__["_fields"] = fields
+        return qp
+
+    def __getattr__(self, name: str):
+        """A field of a :meth:`from_flat` QP, viewed (and kept) on first access."""
+        fields = self.__dict__.get("_fields")
+        if fields is None or name not in fields:
+            raise AttributeError(name)
+        value = fields[name].view(self.__dict__["flat"])
+        if name == "obs_active":
+            value = value > 0.5
+        self.__dict__[name] = value
+        return value
+
+    def block(self, name: str) -> np.ndarray | None:
+        """A block of :attr:`flat` beyond the fields (a fused kernel's extra outputs), or ``None``."""
+        fields = self.__dict__.get("_fields")
+        if fields is None or name not in fields:
+            return None
+        return getattr(self, name)
 
     def to_world(self, states: np.ndarray) -> np.ndarray:
         """Predicted states of this centred QP in world coordinates (a copy)."""
         out = np.array(states, dtype=float)
-        out[:, :2] += self.origin
+        out[:, 0] += float(self.origin[0])
+        out[:, 1] += float(self.origin[1])
         return out
 
     def objective_constant(self, layout: QPLayout) -> float:

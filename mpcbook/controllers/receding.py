@@ -30,12 +30,13 @@ own text and ``info["error"]`` an exception's message.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
-from .algorithm1 import Algorithm1, Rows, Schedule, rollout, schedule_change
+from .algorithm1 import Algorithm1, rollout, schedule_change
 from .base import SOLVED, ControlStep, admissible_input
 from .qp import QPSolution, StageQP
 
@@ -90,20 +91,18 @@ class RecedingHorizon:
         u_prev = np.asarray(u_prev, dtype=float)
         totals = {"solver_time_s": 0.0, "qp_iterations_total": 0}
         try:
-            if not (np.all(np.isfinite(z)) and np.all(np.isfinite(u_prev))):
+            if not math.isfinite(float(z.sum() + u_prev.sum())):
                 raise ValueError("measured state or previous input is not finite")
-            schedule = alg.schedule(k, z, u_prev)
-            rows = alg.rows(k, schedule)
-            first = alg.stage_qp(k, z, u_prev, schedule, rows)
+            first = alg.data(k, z, u_prev)
         except Exception as exc:  # noqa: BLE001 - a failed step must not end the loop
             return self._fallback("fallback", {"error": str(exc)}, z, u_prev)
         self.last_qp = first
         try:
-            solution, qp, info = self._iterate(k, z, u_prev, schedule, rows, first, totals)
+            solution, qp, info = self._iterate(k, z, u_prev, first, totals)
             recovered = False
             if solution.status == "infeasible" and mpc.reference_retry:
-                ref = alg.reference_schedule(k, z, u_prev)
-                retry, retry_qp, retry_info = self._iterate(k, z, u_prev, ref, rows, None, totals)
+                retry, retry_qp, retry_info = self._iterate(k, z, u_prev, alg.data(k, z, u_prev, reference=True),
+                                                            totals)
                 if retry.status in SOLVED:
                     solution, qp, info, recovered = retry, retry_qp, retry_info, True
         except Exception as exc:  # noqa: BLE001
@@ -123,24 +122,25 @@ class RecedingHorizon:
         return self._fallback(status, info, z, u_prev)
 
     # ------------------------------------------------------------------ pieces of a step
-    def _iterate(self, k: int, z: np.ndarray, u_prev: np.ndarray, schedule: Schedule, rows: Rows,
-                 qp: StageQP | None, totals: dict) -> tuple[QPSolution, StageQP, dict]:
-        """Iterated scheduling (module notes, step 2) from a first schedule; returns the best solved QP."""
+    def _iterate(self, k: int, z: np.ndarray, u_prev: np.ndarray, qp: StageQP,
+                 totals: dict) -> tuple[QPSolution, StageQP, dict]:
+        """Iterated scheduling (module notes, step 2) from a first QP; returns the best solved QP."""
         alg, mpc = self.algorithm, self.problem.mpc
         best: tuple[QPSolution, StageQP] | None = None
         change, converged, iterations, history = None, False, 0, []
+        new_states = new_inputs = None  # the plan the next QP is re-scheduled from
         for it in range(1, mpc.scheduling_iterations + 1):
             try:
                 if qp is None:
-                    qp = alg.stage_qp(k, z, u_prev, schedule, rows)
+                    qp = alg.data(k, z, u_prev, states=new_states, inputs=new_inputs)
                 solution = self._solve(qp, totals)
             except Exception as exc:  # noqa: BLE001 - a later iteration failing keeps the last good plan
                 if best is None:
                     raise  # the first QP: the caller falls back
                 solution = QPSolution("solver_error", None, None, {"error": str(exc)})
             iterations = it
-            if solution.status not in SOLVED or solution.states is None or not (
-                    np.all(np.isfinite(solution.states)) and np.all(np.isfinite(solution.inputs))):
+            if solution.status not in SOLVED or solution.states is None or not math.isfinite(
+                    float(solution.states.sum() + solution.inputs.sum())):
                 if solution.status in SOLVED:
                     solution = QPSolution("solver_error", None, None,
                                           {**solution.info, "error": "solution is not finite"})
@@ -157,13 +157,12 @@ class RecedingHorizon:
             new_states = (rollout(z, solution.inputs, self.problem) if mpc.schedule_source == "rollout"
                           else qp.to_world(solution.states))
             new_inputs = np.array(solution.inputs)
-            change = schedule_change(new_states, new_inputs, schedule.states, schedule.inputs)
+            change = schedule_change(new_states, new_inputs, qp, mpc.vx_min)
             history.append(change)
             if change <= mpc.scheduling_tolerance:
                 converged = True
                 break
-            if it < mpc.scheduling_iterations:
-                schedule, qp = alg.rescheduled(new_states, new_inputs), None
+            qp = None
         solution, qp = best
         info = dict(solution.info)
         info.update(scheduling_iterations=iterations, scheduling_converged=converged,

@@ -41,16 +41,22 @@ robustness suite. Its exit flags map to ``optimal`` (1, 2), ``infeasible`` (-1) 
 
 from __future__ import annotations
 
+import math
 import time
 
+import casadi as ca
 import numpy as np
 
+from ..kernel import Kernel, _sx_view, field_layout, stage_fields
 from ..qp import TRUST_STATES, QPLayout, QPSolution, StageQP
 
 __all__ = ["CondensedQP", "CondensedDAQPBackend", "daqp_status"]
 
 #: DAQP's exit flags (``daqp`` documentation) -> :data:`mpcbook.controllers.STATUSES`.
 _DAQP_STATUS = {1: "optimal", 2: "optimal", -1: "infeasible"}
+_DAQP_TEXT = {1: "daqp: solved", 2: "daqp: solved (soft constraints violated)", -1: "daqp: infeasible",
+              -2: "daqp: cycling", -3: "daqp: unbounded", -4: "daqp: iteration limit", -5: "daqp: non-convex",
+              -6: "daqp: initial working set overdetermined"}
 #: Bounds at or beyond this magnitude are "none" for DAQP (it uses 1e30 for infinity).
 _INF = 1e30
 #: DAQP's primal feasibility tolerance.
@@ -63,7 +69,11 @@ def daqp_status(exitflag: int) -> str:
 
 
 class CondensedQP:
-    """The condensed matrices of Problem 2 for one :class:`~..qp.QPLayout` (module notes).
+    """The condensed matrices of Problem 2 for one :class:`~..qp.QPLayout`, as one compiled function.
+
+    The condensing below is written on CasADi symbols once, at construction, and evaluated per
+    sample through :class:`~..kernel.Kernel` (compiled when a C compiler is found): the input is the
+    :class:`~..qp.StageQP`'s flat vector (:func:`~..kernel.stage_fields`), the outputs are views.
 
     Parameters
     ----------
@@ -74,7 +84,7 @@ class CondensedQP:
     n : int
         Decision variables ``[u, s, t]``.
     m : int
-        General constraint rows (the simple bounds come first in DAQP's convention).
+        General constraint rows (the simple bounds on ``x`` come first in DAQP's convention).
     """
 
     def __init__(self, layout: QPLayout) -> None:
@@ -83,136 +93,174 @@ class CondensedQP:
         self.N, self.nu = N, 2 * N
         self.n_s = n_obs * N if L.soft else 0
         self.n_t = (4 * N - 3) if (L.has_trust_region and L.trust_soft) else 0
-        self.n = self.nu + self.n_s + self.n_t
-        # constant parts: the Hessian's slack blocks, the linear penalties, the simple bounds
-        self.H = np.zeros((self.n, self.n))
-        i_s = np.arange(self.nu, self.nu + self.n_s)
-        self.H[i_s, i_s] = 2.0 * L.slack_l2
-        self._u_diag = (np.arange(self.nu), np.arange(self.nu))
-        self._R2 = 2.0 * L.Rw.ravel()
-        self.f = np.zeros(self.n)
-        self.f[self.nu:self.nu + self.n_s] = L.slack_l1
-        self.f[self.nu + self.n_s:] = L.trust_weight
-        self.x_lower = np.concatenate([np.tile(L.input_lower, N), np.zeros(self.n_s + self.n_t)])
-        self.x_upper = np.concatenate([np.tile(L.input_upper, N), np.full(self.n_s + self.n_t, _INF)])
-        # state rows of the box (14d): (vx, vy, psi, omega) of steps 1..N, then the finite X, Y bounds
-        self.motion_index = (np.repeat(np.arange(1, N + 1), 4), np.tile([2, 3, 4, 5], N))
-        self.box_axes = [a for a, (lo, hi) in enumerate(((0, 1), (2, 3)))
-                         if L.box_finite[lo] or L.box_finite[hi]]
-        self.position_index = (np.repeat(np.arange(1, N + 1), len(self.box_axes)), np.tile(self.box_axes, N))
-        # rate rows (Sec. IV): u_0 and u_i - u_{i-1}, a constant block
+        self.n = n = self.nu + self.n_s + self.n_t
+        self.stage = stage_fields(N, n_obs)
+        self.m = self._rows_count()
+        #: the outputs of the condensing, in the order they follow the stage fields of a fused kernel
+        self.specs = [("H", (n, n)), ("f", (n,)), ("G", (self.m, n)), ("lower", (n + self.m,)),
+                      ("upper", (n + self.m,)), ("constant", (1,)), ("M", (N + 1, 6, self.nu + 1))]
+        self.fields = field_layout(self.specs)
+        self._kernel: Kernel | None = None  # built on first need: a fused stage kernel makes it unnecessary
+        self._last: dict | None = None
+
+    def _rows_count(self) -> int:
+        """Rows of ``G``: state box, finite position box, road, obstacles, rates, trust region."""
+        L, N = self.layout, self.N
+        axes = sum(1 for lo, hi in ((0, 1), (2, 3)) if L.box_finite[lo] or L.box_finite[hi])
+        n_tr = (3 * (N - 1) + N) * (2 if L.trust_soft else 1) if L.has_trust_region else 0
+        return 4 * N + axes * N + N + L.n_obs * N + self.nu + n_tr
+
+    @property
+    def kernel(self) -> Kernel:
+        """The condensing alone, on a stage QP's flat vector (for QPs not made by a fused kernel)."""
+        if self._kernel is None:
+            x = ca.SX.sym("stage", sum(f.size for f in self.stage.values()))
+            out = self.outputs({name: _sx_view(x, f) for name, f in self.stage.items()})
+            self._kernel = Kernel("mpcbook_condensed", x, ca.vertcat(*[out[name] for name, _ in self.specs]))
+        return self._kernel
+
+    def outputs(self, q: dict) -> dict:
+        """The condensed QP (module notes) as CasADi expressions of the stage QP's fields ``q`` (by name).
+
+        ``q`` holds symbols shaped like the :class:`~..qp.StageQP` fields (1-D fields as columns).
+        The compiled stage kernel calls this on its own expressions (one fused function per
+        controller); :attr:`kernel` on a symbol of the flat vector.
+        """
+        L, N, n = self.layout, self.N, self.n
+        n_obs = L.n_obs
+        A = [ca.reshape(q["A"][36 * i:36 * (i + 1)], 6, 6).T for i in range(N)]
+        B = [ca.reshape(q["B"][12 * i:12 * (i + 1)], 2, 6).T for i in range(N)]
+        c = [q["c"][i, :].T for i in range(N)]
+        # prediction: z_i = Gamma_i u + g_i, M_i = [Gamma_i | g_i]
+        M = [ca.horzcat(ca.SX(6, self.nu), q["z0"])]
+        for i in range(N):
+            nxt = ca.mtimes(A[i], M[i])
+            nxt[:, 2 * i:2 * i + 2] += B[i]
+            nxt[:, -1] += c[i]
+            M.append(nxt)
+        Gam = [Mi[:, :self.nu] for Mi in M]
+        g = [Mi[:, -1] for Mi in M]
+        z_ref = [q["z_ref"][i, :].T for i in range(N + 1)]
+        # (14a): H = 2 (Gamma' W Gamma + R) (+) 2 rho_2 I (+) 0, f = 2 Gamma' W (g - z_ref) (+) rho_1 (+) rho_tr
+        H = ca.SX(n, n)
+        f = ca.SX(n, 1)
+        constant = ca.sumsqr(ca.DM(np.sqrt(L.W[0])) * (q["z0"] - z_ref[0]))
+        for i in range(1, N + 1):
+            e = g[i] - z_ref[i]
+            WG = ca.mtimes(ca.diag(ca.DM(L.W[i])), Gam[i])
+            H[:self.nu, :self.nu] += 2.0 * ca.mtimes(Gam[i].T, WG)
+            f[:self.nu] += 2.0 * ca.mtimes(WG.T, e)
+            constant += ca.sumsqr(ca.DM(np.sqrt(L.W[i])) * e)
+        H[:self.nu, :self.nu] += ca.diag(ca.DM(2.0 * L.Rw.ravel()))
+        for k in range(self.n_s):
+            H[self.nu + k, self.nu + k] = 2.0 * L.slack_l2
+            f[self.nu + k] = L.slack_l1
+        for k in range(self.n_t):
+            f[self.nu + self.n_s + k] = L.trust_weight
+        rows, lower, upper = [], [], []
+
+        def add(row: ca.SX, lo, hi) -> None:
+            """One block of rows ``lo <= row x <= hi`` (a number as a bound holds for every row)."""
+            k = row.shape[0]
+            rows.append(ca.horzcat(row, ca.SX(k, n - row.shape[1])) if row.shape[1] < n else row)
+            lower.append(_column(lo, k))
+            upper.append(_column(hi, k))
+
+        # (14d) state box on (vx, vy, psi or psi - psi_ref, omega), steps 1..N
+        for i in range(1, N + 1):
+            heading = q["z_ref"][i, 4] if L.heading_relative else 0.0
+            offset = ca.vertcat(0.0, 0.0, heading, 0.0) - g[i][2:6]
+            add(Gam[i][2:6, :], offset + ca.DM(L.motion_lower), offset + ca.DM(L.motion_upper))
+        # (14d) position box, finite entries only (an infinite one becomes DAQP's "none")
+        for axis, (lo_j, hi_j) in enumerate(((0, 1), (2, 3))):
+            if not (L.box_finite[lo_j] or L.box_finite[hi_j]):
+                continue
+            for i in range(1, N + 1):
+                lo = ca.fmax(q["box"][lo_j], -_INF) - g[i][axis]
+                hi = ca.fmin(q["box"][hi_j], _INF) - g[i][axis]
+                add(Gam[i][axis, :], lo, hi)
+        # (14d) road band, eq. (6)
+        for i in range(1, N + 1):
+            nx, ny = q["road_normal"][i - 1, 0], q["road_normal"][i - 1, 1]
+            free = nx * g[i][0] + ny * g[i][1]
+            add(nx * Gam[i][0, :] + ny * Gam[i][1, :], q["road_lower"][i - 1] - free, q["road_upper"][i - 1] - free)
+        # (14d) obstacle rows, eq. (8): a X_i + b Y_i (+ s_{j,i}) >= c, the slack of row (j, i) at nu + j N + i
+        for j in range(n_obs):
+            for i in range(1, N + 1):
+                a, b = q["obs_a"][j, i - 1], q["obs_b"][j, i - 1]
+                row = a * Gam[i][0, :] + b * Gam[i][1, :]
+                if L.soft:
+                    slack = ca.SX(1, n - self.nu)
+                    slack[0, j * N + i - 1] = 1.0
+                    row = ca.horzcat(row, slack)
+                add(row, q["obs_c"][j, i - 1] - a * g[i][0] - b * g[i][1], _INF)
+        # rate limits (Sec. IV): u_0 against u_{k-1}, then u_i - u_{i-1}
         D = np.eye(self.nu)
         D[np.arange(2, self.nu), np.arange(0, self.nu - 2)] = -1.0
         rate = np.tile(L.input_rate, N)
-        self.rate_lower, self.rate_upper = -rate, rate.copy()
-        # trust region rows: (vx, vy, psi) of steps 1..N-1 and delta of steps 0..N-1
-        blocks = [4 * N, len(self.position_index[0]), N, n_obs * N, self.nu]
-        self.trust_index = (np.repeat(np.arange(1, N), 3), np.tile(list(TRUST_STATES), N - 1))
-        n_tr = (3 * (N - 1) + N) if L.has_trust_region else 0
-        blocks.append(n_tr * (2 if L.trust_soft else 1))
-        starts = np.concatenate([[0], np.cumsum(blocks)])
-        self.rows = dict(zip(("motion", "position", "road", "obstacle", "rate", "trust"),
-                             (slice(a, b) for a, b in zip(starts[:-1], starts[1:], strict=True)), strict=True))
-        self.m = int(starts[-1])
-        self.G = np.zeros((self.m, self.n))
-        self.G[self.rows["rate"], :self.nu] = D
-        if L.soft:  # a X_i + b Y_i + s_{j,i} >= c: the slack of row (j, i) is column nu + j N + i
-            r = self.rows["obstacle"]
-            self.G[np.arange(r.start, r.stop), self.nu + np.arange(self.n_s)] = 1.0
-        if n_tr:
-            r = self.rows["trust"]
-            first = np.arange(r.start, r.start + n_tr)
-            delta_rows = first[3 * (N - 1):]
-            self.G[delta_rows, 2 * np.arange(N)] = 1.0  # delta_i
-            if L.trust_soft:  # z - t <= centre + r (first half), z + t >= centre - r (second half)
-                self.G[first + n_tr, :] = self.G[first, :]
-                self.G[delta_rows + n_tr, 2 * np.arange(N)] = 1.0
-                t_cols = self.nu + self.n_s + np.arange(n_tr)
-                self.G[first, t_cols] = -1.0
-                self.G[first + n_tr, t_cols] = 1.0
-            self._n_tr = n_tr
-        self.lower = np.full(self.m, -_INF)
-        self.upper = np.full(self.m, _INF)
-        self._M = np.zeros((N + 1, 6, self.nu + 1))  # [Gamma_i | g_i] of every step
-
-    def prediction(self, qp: StageQP) -> np.ndarray:
-        """``[Gamma_i | g_i]`` for ``i = 0..N``, shape (N + 1, 6, 2N + 1): ``z_i = Gamma_i u + g_i``."""
-        M, N = self._M, self.N
-        M[0] = 0.0
-        M[0, :, -1] = qp.z0
-        for i in range(N):
-            np.matmul(qp.A[i], M[i], out=M[i + 1])
-            M[i + 1, :, 2 * i:2 * i + 2] += qp.B[i]
-            M[i + 1, :, -1] += qp.c[i]
-        return M
+        shift = ca.vertcat(q["u_prev"], ca.SX(self.nu - 2, 1))
+        add(ca.SX(D), shift - ca.DM(rate), shift + ca.DM(rate))
+        # scheduling trust region: (vx, vy, psi) of steps 1..N-1 and delta of steps 0..N-1
+        if L.has_trust_region:
+            n_tr = 3 * (N - 1) + N
+            state_rows = [Gam[i][list(TRUST_STATES), :] for i in range(1, N)]
+            free = [g[i][list(TRUST_STATES)] for i in range(1, N)]
+            G_tr = ca.vertcat(*state_rows, ca.SX(np.eye(self.nu)[0::2])) if N > 1 else ca.SX(np.eye(self.nu)[0::2])
+            centre = ca.vertcat(*[q["trust_states"][i, :].T - free[i - 1] for i in range(1, N)],
+                                q["trust_inputs"]) if N > 1 else q["trust_inputs"]
+            radius = ca.DM(np.concatenate([np.tile(L.trust_radius, N - 1), np.full(N, L.trust_region)]))
+            if L.trust_soft:
+                t_cols = ca.horzcat(ca.SX(n_tr, self.n_s), ca.SX(np.eye(n_tr)))
+                add(ca.horzcat(G_tr, -t_cols), -_INF, centre + radius)  # z - t <= centre + r
+                add(ca.horzcat(G_tr, t_cols), centre - radius, _INF)  # z + t >= centre - r
+            else:
+                add(G_tr, centre - radius, centre + radius)
+        G = ca.vertcat(*rows)
+        assert G.shape[0] == self.m
+        x_lower = np.concatenate([np.tile(L.input_lower, N), np.zeros(self.n_s + self.n_t)])
+        x_upper = np.concatenate([np.tile(L.input_upper, N), np.full(self.n_s + self.n_t, _INF)])
+        low, up = ca.vertcat(ca.DM(x_lower), *lower), ca.vertcat(ca.DM(x_upper), *upper)
+        return {"H": _row_major(H), "f": f, "G": _row_major(G), "lower": low, "upper": up, "constant": constant,
+                "M": ca.vertcat(*[_row_major(Mi) for Mi in M])}
 
     def fill(self, qp: StageQP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        """``H``, ``f``, ``G``, the stacked lower and upper bounds (simple bounds first) and the constant of (14a)."""
-        L, N, nu = self.layout, self.N, self.nu
-        M = self.prediction(qp)
-        Gam, g = M[1:, :, :nu], M[1:, :, -1]  # steps 1..N (z_0 = z_k does not depend on u)
-        e = g - qp.z_ref[1:]
-        W = L.W[1:]
-        WG = W[:, :, None] * Gam
-        H, f = self.H, self.f
-        H[:nu, :nu] = 2.0 * np.einsum("kij,kil->jl", Gam, WG)
-        H[self._u_diag] += self._R2
-        f[:nu] = 2.0 * np.einsum("kij,ki->j", WG, e)
-        constant = float(np.vdot(W, e * e)) + float(np.vdot(L.W[0], (qp.z0 - qp.z_ref[0]) ** 2))
-        G, lo, hi, rows = self.G, self.lower, self.upper, self.rows
-        # (14d) state box on (vx, vy, psi or psi - psi_ref, omega)
-        r = rows["motion"]
-        G[r, :nu] = M[self.motion_index][:, :nu]
-        free = M[self.motion_index][:, -1]
-        offset = np.zeros((N, 4))
-        offset[:, 2] = qp.heading_offset(L)
-        lo[r] = (L.motion_lower + offset).ravel() - free
-        hi[r] = (L.motion_upper + offset).ravel() - free
-        # (14d) position box, finite entries only
-        r = rows["position"]
-        if r.stop > r.start:
-            G[r, :nu] = M[self.position_index][:, :nu]
-            free = M[self.position_index][:, -1]
-            box_lo = np.where(np.isfinite(qp.box[[0, 2]]), qp.box[[0, 2]], -_INF)[self.box_axes]
-            box_hi = np.where(np.isfinite(qp.box[[1, 3]]), qp.box[[1, 3]], _INF)[self.box_axes]
-            lo[r] = np.tile(box_lo, N) - free
-            hi[r] = np.tile(box_hi, N) - free
-        # (14d) road band, eq. (6)
-        r = rows["road"]
-        n = qp.road_normal
-        G[r, :nu] = n[:, 0, None] * Gam[:, 0] + n[:, 1, None] * Gam[:, 1]
-        free = n[:, 0] * g[:, 0] + n[:, 1] * g[:, 1]
-        lo[r], hi[r] = qp.road_lower - free, qp.road_upper - free
-        # (14d) obstacle rows, eq. (8): a X_i + b Y_i (+ s) >= c
-        if L.n_obs:
-            r = rows["obstacle"]
-            a, b = qp.obs_a[:, :, None], qp.obs_b[:, :, None]
-            G[r, :nu] = (a * Gam[None, :, 0] + b * Gam[None, :, 1]).reshape(-1, nu)
-            lo[r] = (qp.obs_c - qp.obs_a * g[:, 0] - qp.obs_b * g[:, 1]).ravel()
-        # rate limits (Sec. IV), the first against u_{k-1}
-        r = rows["rate"]
-        lo[r], hi[r] = self.rate_lower, self.rate_upper
-        lo[r.start:r.start + 2] += qp.u_prev
-        hi[r.start:r.start + 2] += qp.u_prev
-        # trust region around the schedule
-        if L.has_trust_region:
-            r, n_tr = rows["trust"], self._n_tr
-            first = slice(r.start, r.start + 3 * (N - 1))
-            G[first, :nu] = M[self.trust_index][:, :nu]
-            centre = np.concatenate([qp.trust_states[1:N].ravel() - M[self.trust_index][:, -1], qp.trust_inputs])
-            radius = np.concatenate([np.tile(L.trust_radius, N - 1), np.full(N, L.trust_region)])
-            if L.trust_soft:
-                G[r.start + n_tr:r.start + n_tr + 3 * (N - 1), :nu] = G[first, :nu]
-                hi[r.start:r.start + n_tr] = centre + radius
-                lo[r.start + n_tr:r.stop] = centre - radius
-            else:
-                lo[r], hi[r] = centre - radius, centre + radius
-        return H, f, G, np.concatenate([self.x_lower, lo]), np.concatenate([self.x_upper, hi]), constant
+        """``H``, ``f``, ``G``, the stacked lower and upper bounds (simple bounds first) and the constant of (14a).
+
+        Read from the QP's own flat vector when a fused stage kernel computed them, else condensed here.
+        """
+        if qp.block("H") is not None:
+            v = {name: qp.block(name) for name, _ in self.specs}
+        else:
+            y = self.kernel(qp.flat if qp.flat is not None else _flatten(qp, self.stage))
+            v = {name: field.view(y) for name, field in self.fields.items()}
+        self._last = v
+        return v["H"], v["f"], v["G"], v["lower"], v["upper"], float(v["constant"][0])
 
     def states(self, u: np.ndarray) -> np.ndarray:
         """The plan's states ``z_i = Gamma_i u + g_i`` (QP frame), shape (N + 1, 6), for the last :meth:`fill`."""
-        M = self._M
+        M = self._last["M"]
         return M[:, :, :self.nu] @ u + M[:, :, -1]
+
+
+def _row_major(matrix: ca.SX) -> ca.SX:
+    """A matrix's entries row after row (NumPy's order), as a column."""
+    return ca.vec(matrix.T)
+
+
+def _column(value, rows: int) -> ca.SX:
+    """A bound as a column of ``rows`` entries (a number is repeated)."""
+    if isinstance(value, (ca.SX, ca.DM)):
+        value = ca.vec(value)
+        return value if value.shape[0] == rows else ca.repmat(value, rows, 1)
+    return ca.SX(ca.DM(np.full(rows, float(value))))
+
+
+def _flatten(qp: StageQP, fields: dict) -> np.ndarray:
+    """A StageQP's fields in the flat layout of :func:`~..kernel.stage_fields` (the kernel-built ones have it)."""
+    out = np.empty(sum(f.size for f in fields.values()))
+    for name, field in fields.items():
+        field.view(out)[...] = getattr(qp, name)
+    return out
 
 
 class CondensedDAQPBackend:
@@ -239,12 +287,18 @@ class CondensedDAQPBackend:
         self._daqp = daqp
         self.layout = layout
         self.qp = CondensedQP(layout)
+        #: the condensing, for :class:`~..algorithm1.Algorithm1` to fuse into its compiled kernel
+        self.fused = self.qp
         # (DAQP regularises a singular Hessian, a soft trust region's slacks, by itself: eps_prox < 0)
         self.settings = {"primal_tol": tolerance, "iter_limit": 2000}
         self._model = None
 
     def solve(self, qp: StageQP) -> QPSolution:
-        """Condense, update DAQP's workspace (set it up on the first call), solve; never raises for a failure."""
+        """Condense, update DAQP's workspace (set it up on the first call), solve; never raises for a failure.
+
+        ``info["solver_time_s"]`` is the wall time of the calls into DAQP (its update of the problem
+        data, which refactorises the Hessian, and the solve).
+        """
         H, f, G, lower, upper, constant = self.qp.fill(qp)
         t0 = time.perf_counter()
         try:
@@ -259,11 +313,11 @@ class CondensedDAQPBackend:
             self._model = None
             return QPSolution("solver_error", None, None, {"solver_status": "exception", "error": str(exc),
                                                            "solver_time_s": time.perf_counter() - t0})
-        status = daqp_status(exitflag)
-        info_out = {"solver_status": f"daqp exitflag {int(exitflag)}", "iterations": int(info["iterations"]),
-                    "solver_time_s": float(info["solve_time"]) + float(info.get("setup_time", 0.0))}
-        x = np.asarray(x, dtype=float)
-        if status != "optimal" or not np.all(np.isfinite(x)):
+        elapsed = time.perf_counter() - t0
+        status = _DAQP_STATUS.get(exitflag, "solver_error")
+        info_out = {"solver_status": _DAQP_TEXT.get(exitflag) or f"daqp exitflag {exitflag}",
+                    "iterations": info["iterations"], "solver_time_s": elapsed}
+        if status != "optimal" or not math.isfinite(float(x.sum())):
             if status != "infeasible":
                 self._model = None  # a failed workspace is set up afresh on the next sample
             return QPSolution(status if status != "optimal" else "solver_error", None, None, info_out)
@@ -271,4 +325,4 @@ class CondensedDAQPBackend:
         u = x[:n_u]
         info_out["objective"] = float(fval) + constant
         info_out["max_slack"] = float(x[n_u:n_u + n_s].max()) if n_s else 0.0
-        return QPSolution(status, self.qp.states(u), u.reshape(-1, 2).copy(), info_out)
+        return QPSolution(status, self.qp.states(u), u.reshape(-1, 2), info_out)

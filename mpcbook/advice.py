@@ -1,7 +1,7 @@
 """Warnings that teach: a scenario whose speeds make its prediction or its LPVMPC unstable.
 
 Forward Euler at ``ts`` makes the lateral modes of eq. (3) unstable below
-``critical_euler_speed(ts)`` (about 10 m/s at 0.05 s, NOTES.md item 11). The paper's
+``critical_euler_speed(ts)`` (about 10 m/s at 0.05 s, docs/paper-notes.md, euler-low-speed). The paper's
 prediction model is Euler, so a scenario whose reference or initial speed lies below
 that speed gets one line before the run, pointing at ``discretization = "zoh"``.
 """

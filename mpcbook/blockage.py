@@ -1,4 +1,4 @@
-"""A blocked road ahead: detect it from the map and brake before it (issue 8, item 3).
+"""A blocked road ahead: detect it from the map and brake before it.
 
 With the paper's horizon (N = 8 samples, 0.4 s) a controller sees an obstacle at most
 about 6 m ahead at 50 km/h; from 13 m/s a full stop at the Table II limit of 6 m/s^2

@@ -1,4 +1,4 @@
-"""The ``mpcbook`` command line (CONTRACT.md): argument parsing and error messages only.
+"""The ``mpcbook`` command line (docs/cli.md): argument parsing and error messages only.
 
 Exit codes: 0 when a run completed (infeasible steps and collisions are results, in
 ``result.json``), 2 for a usage error or an invalid scenario (one line on stderr, no
@@ -35,7 +35,7 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of CONTRACT.md's command line."""
+    """The argument parser of the command line (docs/cli.md)."""
     parser = _Parser(prog="mpcbook", description="NMPC and LPVMPC for obstacle avoidance "
                      "(Nezami et al.): simulate, reproduce the paper, benchmark.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)

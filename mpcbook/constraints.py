@@ -8,8 +8,8 @@ Conventions (all positions in m, angles in rad):
 * Eq. (5) is already linear in ``(X, Y)`` once the reference point and ``psi_ref`` are
   fixed; eq. (6) writes the same band as two half-spaces (:func:`road_halfspaces`).
   Both are exact for a straight reference segment and an approximation on curves
-  (NOTES.md item 5).
-* The vehicle is a point (its CoG) in both obstacle constraints (NOTES.md item 6);
+  (docs/paper-notes.md, road-constraints).
+* The vehicle is a point (its CoG) in both obstacle constraints (docs/paper-notes.md, point-vehicle);
   ``radius`` below is the obstacle radius plus any safety margin.
 
 The tangent half-space of eq. (8)

@@ -1,4 +1,4 @@
-"""Figures of merit of a closed-loop run (CONTRACT.md ``summary``).
+"""Figures of merit of a closed-loop run (``summary`` of ``result.json``, docs/file-formats.md).
 
 Everything here is computed from the raw ``states`` and ``inputs`` alone, so that an
 outside check can re-derive it:
@@ -180,7 +180,7 @@ def summarize(states: np.ndarray, inputs: np.ndarray, reference: np.ndarray, sta
               solve_times: list[float], ts: float, obstacles, width_right: float, width_left: float,
               road_xy: np.ndarray | None = None, params: VehicleParams | None = None,
               limits: dict | None = None) -> dict:
-    """The ``summary`` block of ``result.json`` (CONTRACT.md), plus a few extra figures."""
+    """The ``summary`` block of ``result.json`` (docs/file-formats.md), plus a few extra figures."""
     states = np.asarray(states, dtype=float)
     inputs = np.asarray(inputs, dtype=float).reshape(-1, 2)
     path = dense_path(states, inputs, ts, params) if len(inputs) else states

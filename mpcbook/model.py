@@ -1,16 +1,16 @@
 """The dynamic bicycle model of eq. (3) and its integrators.
 
-Equation numbers are those of the compiled paper (see README.md, "Equation numbers").
+Equation numbers are those of the compiled paper (docs/paper-notes.md).
 
 One definition, :func:`dynamics`, serves the plant (NumPy), the NMPC (CasADi
-symbols) and the chapters. As in the paper (NOTES.md item 4), the yaw equation (3f)
+symbols) and the chapters. As in the paper (docs/paper-notes.md, yaw-equation), the yaw equation (3f)
 has no ``cos(delta)`` on the front tyre force, a simplification of Rajamani's model;
 the lateral equation (3d) keeps it.
 
 The plant is the continuous model integrated accurately under a held input
 (:func:`plant_step`: fixed-step RK4 with enough sub-steps for the current speed);
 the paper's one forward Euler step per sample (:func:`euler_step`) is unstable at
-``ts = 0.05 s`` below about 10 m/s (NOTES.md item 11) and is offered for replication
+``ts = 0.05 s`` below about 10 m/s (docs/paper-notes.md, euler-low-speed) and is offered for replication
 only.
 """
 
@@ -104,7 +104,7 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
         \dot\psi &= \omega                                         && (3e)\\
         \dot\omega &= \tfrac{2}{I_z}(l_f F_{yf} - l_r F_{yr})       && (3f)
 
-    Equation (3f) has no ``cos(delta)``, as in the paper (NOTES.md item 4).
+    Equation (3f) has no ``cos(delta)``, as in the paper (docs/paper-notes.md, yaw-equation).
     """
     p = params or _DEFAULT
     lib = _lib(z) if not isinstance(u, (ca.SX, ca.MX)) else ca
@@ -125,7 +125,7 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
 def euler_step(z: Any, u: Any, ts: float, params: VehicleParams | None = None) -> Any:
     """One forward Euler step ``z + ts f(z, u)`` (footnote 1; eq. 11b of Problem 1).
 
-    Unstable at ``ts = 0.05 s`` below about 10 m/s (NOTES.md item 11); used by the
+    Unstable at ``ts = 0.05 s`` below about 10 m/s (docs/paper-notes.md, euler-low-speed); used by the
     paper's NMPC prediction and, for replication only, as a plant.
     """
     return z + ts * dynamics(z, u, params)

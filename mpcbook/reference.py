@@ -4,7 +4,7 @@ Only the points ``(X_ref_k, Y_ref_k)``, one per sample, are given. From them:
 
 * ``psi_ref_k = atan2(Y_k - Y_{k-1}, X_k - X_{k-1})`` (eq. 9). The paper writes
   ``arctan`` of the ratio, which loses the quadrant; ``atan2`` of the same
-  differences is the robust reading (NOTES.md item 9). The sequence is unwrapped so
+  differences is the robust reading (docs/paper-notes.md, atan2). The sequence is unwrapped so
   it is continuous. **First point**: there is no ``k - 1``, so ``psi_ref_0`` continues the
   heading sequence linearly, ``psi_ref_0 = 2 psi_ref_1 - psi_ref_2`` (``psi_ref_1`` with only two
   points). A straight road keeps its heading and a circle its yaw rate from the first row on.
@@ -109,7 +109,7 @@ def horizon_window(reference: np.ndarray, k: int, horizon: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------
-# The paper's road, reconstructed (NOTES.md item 7)
+# The paper's road, reconstructed (docs/paper-notes.md, road-reconstruction)
 # ---------------------------------------------------------------------------
 
 #: Parameters of the reconstructed ``paper-sine`` road. The centre line is

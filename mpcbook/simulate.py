@@ -4,7 +4,7 @@ Per sample ``k`` (Algorithm 1, steps 3-7, for either controller):
 
 1. the controller receives the measured plant state ``z_k`` and the input applied at
    ``k - 1`` (zero at ``k = 0``) and returns ``u_k``; the whole call is timed with
-   ``time.perf_counter`` (CONTRACT.md ``solve_time_s``);
+   ``time.perf_counter`` (``solve_time_s`` of ``result.json``, docs/file-formats.md);
 2. the plant, eq. (3) integrated accurately under the held input
    (:func:`mpcbook.model.plant_step`), moves to ``z_{k+1}``.
 
@@ -43,7 +43,7 @@ VX_PLANT_MIN = 0.1
 
 @dataclass
 class SimulationResult:
-    """A closed-loop run: raw data, per-step records and the summary (CONTRACT.md).
+    """A closed-loop run: raw data, per-step records and the summary (docs/file-formats.md).
 
     Attributes
     ----------
@@ -85,7 +85,7 @@ class SimulationResult:
     settings: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """Plain-JSON dictionary in the layout of CONTRACT.md (plus ``plans`` and settings)."""
+        """Plain-JSON dictionary in the layout of ``result.json`` (docs/file-formats.md; plus ``plans`` and settings)."""
         out = {
             "scenario": self.scenario, "controller": self.controller, "solver": self.solver,
             "ts": self.ts, "horizon": self.horizon, "obstacles": self.obstacles,

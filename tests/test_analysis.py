@@ -1,4 +1,4 @@
-"""Tests of mpcbook.analysis (issue 7): linearisation, modes, discretisation, MPC gain, figures."""
+"""Tests of mpcbook.analysis: linearisation, modes, discretisation, MPC gain, figures."""
 
 from __future__ import annotations
 
@@ -175,10 +175,10 @@ def test_oversteering_car_loses_lateral_stability_at_the_critical_speed():
 
 def test_critical_euler_speed_at_paper_sample_time():
     v_c = critical_euler_speed(0.05)
-    assert 9.5 < v_c < 10.5  # the paper starts at 10 m/s: on the boundary (NOTES.md item 11)
+    assert 9.5 < v_c < 10.5  # the paper starts at 10 m/s: on the boundary (docs/paper-notes.md, euler-low-speed)
     assert lateral_rho_euler(0.99 * v_c, 0.05) > 1.0
     assert lateral_rho_euler(1.01 * v_c, 0.05) < 1.0
-    assert lateral_rho_euler(1.0, 0.05) > 12.0  # NOTES.md: the Euler factor at vx_min exceeds 12
+    assert lateral_rho_euler(1.0, 0.05) > 12.0  # docs/paper-notes.md, euler-low-speed: about 22 at vx_min
 
 
 def test_critical_euler_speed_scales_with_ts():

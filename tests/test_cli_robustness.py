@@ -1,4 +1,4 @@
-"""Command-line robustness: interruption, determinism, fuzzed scenario files (issue 8)."""
+"""Command-line robustness: interruption, determinism, fuzzed scenario files."""
 
 import json
 import os

@@ -55,7 +55,7 @@ def test_sign_error_in_slip_angle_is_named():
 
 
 def test_dynamics_with_cos_delta_in_yaw_equation_points_at_3f():
-    """NOTES.md item 4: the paper's eq. (3f) has no cos(delta); adding one is caught."""
+    """docs/paper-notes.md, yaw-equation: the paper's eq. (3f) has no cos(delta); adding one is caught."""
     P = solution.P
 
     def rajamani(z, u):
@@ -90,7 +90,7 @@ def test_euler_factor_agrees_with_the_full_model_and_analysis():
         assert abs(euler_lateral_factor(vx, 0.05) - full) < 1e-12 * full
     v = critical_euler_speed(0.05)
     assert abs(euler_lateral_factor(v, 0.05) - 1.0) < 1e-9
-    assert euler_lateral_factor(1.0, 0.05) > 12.0  # NOTES.md item 11
+    assert euler_lateral_factor(1.0, 0.05) > 12.0  # docs/paper-notes.md, euler-low-speed
 
 
 def test_full_matrix_spectral_radius_gets_the_integrator_hint():

@@ -24,7 +24,7 @@ inputs = st.tuples(st.floats(-0.6, 0.6, **finite), st.floats(-6, 2, **finite))
 @settings(max_examples=2000, deadline=None)
 @given(states, inputs)
 def test_embedding_is_exact(z, u):
-    """NOTES.md item 1: A_c(p) z + B_c(p) u == f(z, u), not a linearisation."""
+    """docs/paper-notes.md, exact-embedding: A_c(p) z + B_c(p) u == f(z, u), not a linearisation."""
     z, u = np.array(z), np.array(u)
     A_c, B_c = continuous_matrices(scheduling(z, u))
     f = dynamics(z, u)
@@ -34,7 +34,7 @@ def test_embedding_is_exact(z, u):
 
 
 def test_shapes_and_input_order():
-    """NOTES.md item 2: B_c is 6 x 2, columns [delta, a]."""
+    """docs/paper-notes.md, bc-shape: B_c is 6 x 2, columns [delta, a]."""
     A_c, B_c = continuous_matrices([10.0, 0.0, 0.0, 0.0])
     assert A_c.shape == (6, 6) and B_c.shape == (6, 2)
     p = VehicleParams()
@@ -119,7 +119,7 @@ def test_plant_matches_solve_ivp_over_a_scenario():
 
 @pytest.mark.parametrize("vx", [1.0, 3.0, 8.0])
 def test_plant_stays_accurate_at_low_speed_where_euler_fails(vx):
-    """NOTES.md item 11: Euler at ts = 0.05 s diverges at low speed, the plant does not."""
+    """docs/paper-notes.md, euler-low-speed: Euler at ts = 0.05 s diverges at low speed, the plant does not."""
     z0 = np.array([0.0, 0.0, vx, 0.5, 0.0, 0.5])
     u = np.array([0.0, 0.0])
     sol = solve_ivp(lambda t, x: dynamics(x, u), (0, 0.5), z0, method="DOP853", rtol=1e-12,

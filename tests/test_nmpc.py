@@ -156,7 +156,7 @@ def test_euler_prediction_is_eq_11b():
 
 
 def test_zoh_prediction_is_stable_at_vx_min_and_accurate():
-    """NOTES.md item 11: one RK4 step per sample is unstable at low speed; the sub-steps are not."""
+    """docs/paper-notes.md, euler-low-speed: one RK4 step per sample is unstable at low speed; the sub-steps are not."""
     mpc = MPCParams()
     n = prediction_substeps(mpc.vx_min, mpc.ts)
     A_c, _ = continuous_matrices(np.array([mpc.vx_min, 0.0, 0.0, 0.0]))
@@ -284,7 +284,7 @@ def test_paper_rt_tracks_and_keeps_the_road():
     assert res.summary["failures"] == 0
     assert res.summary["max_road_violation_m"] == 0.0
     assert res.summary["max_road_violation_path_m"] == 0.0
-    assert res.summary["rms_position_error_m"] <= 0.12  # issue 4
+    assert res.summary["rms_position_error_m"] <= 0.12  # about a decimetre RMS
 
 
 @pytest.mark.parametrize("change, field", [

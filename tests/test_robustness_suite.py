@@ -1,4 +1,4 @@
-"""Both controllers on roads, obstacles and speeds beyond the paper's (issue 8).
+"""Both controllers on roads, obstacles and speeds beyond the paper's.
 
 Every scenario in ``tests/scenarios`` must be completed by both controllers with no
 collision on the continuous plant path and the road held to 1e-3 m; the blocked road

@@ -1,4 +1,4 @@
-"""Scenario files: the built-ins, and one clear line for every invalid field (CONTRACT.md)."""
+"""Scenario files: the built-ins, and one clear line for every invalid field (docs/file-formats.md)."""
 
 import subprocess
 import sys

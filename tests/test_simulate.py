@@ -1,4 +1,4 @@
-"""The closed loop and result.json (CONTRACT.md), with simple test-double controllers."""
+"""The closed loop and result.json (docs/file-formats.md), with simple test-double controllers."""
 
 import json
 

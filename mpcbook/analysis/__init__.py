@@ -7,7 +7,7 @@ One small module per question:
 * :mod:`.modes` -- the lateral modes against speed, damping, natural frequency, the
   understeer gradient, steering-to-yaw-rate / lateral-acceleration systems;
 * :mod:`.discretization` -- forward Euler, RK4 with sub-steps and ZOH of the lateral block;
-  :func:`critical_euler_speed` (CONTRACT.md) and :func:`critical_rk4_speed`;
+  :func:`critical_euler_speed` (a stable name, docs/api.md) and :func:`critical_rk4_speed`;
 * :mod:`.controllability` -- ``control.ctrb`` and the PBH test, at operating points and
   along a frozen LPV schedule;
 * :mod:`.mpc_gain` -- the unconstrained finite-horizon MPC gain (Riccati and batch), error

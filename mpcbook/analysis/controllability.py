@@ -86,7 +86,7 @@ def reference_schedule(reference: np.ndarray, params: VehicleParams | None = Non
 
     ``delta_ss = (L + K_us vx^2) omega_ref / vx`` is the steady-state steering of the linear
     bicycle model for the reference's yaw rate (:mod:`.modes`): the steering a car tracking the
-    reference would hold. ``vx_ref`` is floored at 0.1 m/s (NOTES.md item 12).
+    reference would hold. ``vx_ref`` is floored at 0.1 m/s (docs/paper-notes.md, one-over-vx).
     """
     from .modes import understeer_gradient
 

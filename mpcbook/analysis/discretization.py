@@ -12,7 +12,7 @@ of ``h = ts / n``):
 The position and heading integrators sit at 1 in any of them; only the lateral block
 decides. The sampled lateral modes are stable iff the spectral radius ``rho < 1``.
 :func:`critical_speed` finds, by Brent's method on ``rho(vx) - 1``, the lowest speed at which
-it crosses 1 from above: below it the discretisation is unstable (NOTES.md item 11:
+it crosses 1 from above: below it the discretisation is unstable (docs/paper-notes.md, euler-low-speed:
 about 10 m/s for Euler at ``ts = 0.05 s``, 7.7 m/s for one RK4 step, 4.1 m/s for two).
 """
 
@@ -113,7 +113,7 @@ def critical_euler_speed(ts: float, params: VehicleParams | None = None,
     """Speed below which forward Euler at ``ts`` makes the lateral modes unstable, m/s.
 
     The root of ``rho(I + ts A_lat(vx)) - 1`` (eq. 13's lateral block) found by Brent's
-    method; about 10 m/s at ``ts = 0.05 s`` with Table I (NOTES.md item 11), so the paper's
+    method; about 10 m/s at ``ts = 0.05 s`` with Table I (docs/paper-notes.md, euler-low-speed), so the paper's
     start at 10 m/s sits on the boundary. See :func:`critical_speed` for ``vx_range``; the
     result is ``inf`` when Euler at ``ts`` is unstable at every speed in it.
 
@@ -132,7 +132,7 @@ def critical_rk4_speed(ts: float, substeps: int = 1, params: VehicleParams | Non
                        vx_range: tuple[float, float] = (0.01, 100.0)) -> float:
     """Speed below which ``substeps`` RK4 steps per sample ``ts`` make the lateral modes unstable, m/s.
 
-    About 7.7 m/s for one step and 4.1 m/s for two at ``ts = 0.05 s`` (NOTES.md item 11).
+    About 7.7 m/s for one step and 4.1 m/s for two at ``ts = 0.05 s`` (docs/paper-notes.md, euler-low-speed).
     """
     ts = _check_ts(ts)
     return critical_speed(lambda v: rk4_lateral_matrix(v, ts, substeps, params), vx_range)
@@ -142,7 +142,7 @@ def stable_rk4_substeps(ts: float, vx_min: float, params: VehicleParams | None =
                         max_substeps: int = 4096) -> int:
     """Fewest RK4 sub-steps per sample ``ts`` keeping the lateral modes stable down to ``vx_min``.
 
-    For an RK4 prediction or plant (CONTRACT.md ``discretization = "zoh"`` for the NMPC):
+    For an RK4 prediction or plant (the scenario key ``discretization = "zoh"`` for the NMPC, docs/file-formats.md):
     the smallest ``n`` with ``critical_rk4_speed(ts, n) <= vx_min``. ``n`` sub-steps of ``ts``
     are stable exactly where one step of ``ts / n`` is, and the critical speed falls
     roughly like ``ts / n``.

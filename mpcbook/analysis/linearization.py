@@ -8,7 +8,7 @@ Two independent linearisations of ``z_dot = f(z, u)`` (eq. 3) at an operating po
 * CasADi's exact, algorithmic Jacobian of the *same* function
   (:func:`casadi_jacobians`).
 
-The state and input orderings are those of CONTRACT.md, ``z = [X, Y, vx, vy, psi, omega]``
+The state and input orderings are those of :data:`mpcbook.params.STATE_NAMES` and ``INPUT_NAMES``, ``z = [X, Y, vx, vy, psi, omega]``
 and ``u = [delta, a]`` (:data:`mpcbook.params.STATE_NAMES`, :data:`~mpcbook.params.INPUT_NAMES`).
 
 Operating points
@@ -149,7 +149,7 @@ def linearize(point: OperatingPoint, params: VehicleParams | None = None,
     -------
     control.StateSpace
         ``A`` (6 x 6), ``B`` (6 x 2), ``C = I``, ``D = 0``, with the state and input
-        labels of CONTRACT.md.
+        labels of :data:`mpcbook.params.STATE_NAMES` and ``INPUT_NAMES``.
     """
     _check_speed(point.z[2])
     return ct.linearize(bicycle_system(params), point.z, point.u, eps=eps, copy_names=True,
@@ -178,7 +178,7 @@ def casadi_jacobians(point: OperatingPoint,
     Returns
     -------
     A, B : numpy.ndarray
-        Rows and columns ordered as CONTRACT.md (``z = [X, Y, vx, vy, psi, omega]``,
+        Rows and columns ordered as :data:`mpcbook.params.STATE_NAMES` (``z = [X, Y, vx, vy, psi, omega]``,
         ``u = [delta, a]``).
     """
     _check_speed(point.z[2])

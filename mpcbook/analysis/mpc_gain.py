@@ -16,7 +16,7 @@ quantity Problems 1 and 2 weight with ``Q`` and ``P``; the input is weighted as 
 
 The two differ in one entry: the Jacobian has ``dY_dot/dpsi = v`` (a heading error moves the
 car sideways); the scheduled LPV model has ``Y_dot = vy`` at ``psi = 0`` and drops it
-(NOTES.md item 1 holds because ``psi`` is scheduled, not because the coupling is absent).
+(docs/paper-notes.md, exact-embedding holds because ``psi`` is scheduled, not because the coupling is absent).
 With a single steering input, the frozen LPV model is then **not controllable**: a
 combination of ``Y`` and ``psi`` sits at eigenvalue 1 that no input moves
 (:mod:`.controllability`), so no infinite-horizon LQR exists for it; the LPVMPC recovers the
@@ -78,7 +78,7 @@ def tracking_error_model(vx: float, ts: float, model: str = "lpv", method: str =
     Returns
     -------
     control.StateSpace
-        Discrete (``dt = ts``), states and inputs labelled as CONTRACT.md, ``C = I``.
+        Discrete (``dt = ts``), states and inputs labelled as :data:`mpcbook.params.STATE_NAMES`, ``C = I``.
     """
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, not {model!r}")

@@ -3,7 +3,7 @@
 * :func:`check_slip_angles`: the tyre slip angles of Sec. II-A.
 * :func:`check_dynamics`: the right-hand side ``f(z, u)`` of eq. (3).
 * :func:`check_euler_amplification`: how much one forward Euler step of length ``ts``
-  amplifies the lateral modes (NOTES.md item 11; chapter 7 finds the critical speed).
+  amplifies the lateral modes (docs/paper-notes.md, euler-low-speed; chapter 7 finds the critical speed).
 
 Every check uses Table I's parameters and seeded random cases; see
 :mod:`mpcbook.exercises._checks` for what a failure message contains.

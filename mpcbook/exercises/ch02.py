@@ -33,7 +33,7 @@ __all__ = ["check_lpv_matrices", "check_discrete_matrices", "check_heading_coupl
 
 _SCHEDULING_NAMES = ("vx", "vy", "delta", "psi")
 _B_HINT = ("B_c maps the two inputs u = [delta, a] into the six state derivatives, so it is "
-           "6 x 2 (the paper's text says 2 x 2, a typo; NOTES.md item 2).")
+           "6 x 2 (the paper's text says 2 x 2, a typo; docs/paper-notes.md, bc-shape).")
 
 
 def _matrices(student_function: Callable, p: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -46,7 +46,7 @@ def _matrices(student_function: Callable, p: np.ndarray, what: str) -> tuple[np.
 
 
 def _identity(A: np.ndarray, B: np.ndarray, z: np.ndarray, u: np.ndarray, case: str, what: str) -> None:
-    """``A z + B u == f(z, u)`` to 1e-9 relative (the embedding is exact, NOTES.md item 1)."""
+    """``A z + B u == f(z, u)`` to 1e-9 relative (the embedding is exact, docs/paper-notes.md, exact-embedding)."""
     f = dynamics(z, u)
     scale = np.abs(A) @ np.abs(z) + np.abs(B) @ np.abs(u) + 1.0
     lhs = A @ z + B @ u

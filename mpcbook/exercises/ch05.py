@@ -40,7 +40,7 @@ def check_shifted_schedule(student_function: Callable, seed: int = 0, cases: int
     at sample ``k``; the answer is the schedule ``p_{i|k+1} = (vx, vy, delta, psi)`` for
     ``i = 0..N-1`` at the next sample: the plan shifted by one step (``p_{i|k+1}`` comes from
     ``z_{i+1|k}`` and ``u_{i+1|k}``), the last input repeated for ``i = N - 1``, and the
-    speed clipped to ``>= vx_min`` (NOTES.md item 12). Tolerance 1e-12.
+    speed clipped to ``>= vx_min`` (docs/paper-notes.md, one-over-vx). Tolerance 1e-12.
     """
     rng = seeded_rng(seed)
     for case in range(cases):
@@ -62,7 +62,7 @@ def check_shifted_schedule(student_function: Callable, seed: int = 0, cases: int
             (unshifted, "the schedule is not shifted: at sample k + 1 step i uses the plan's step i + 1 "
                         "(Algorithm 1, line 8: p_{i|k+1} = p_{i+1|k})"),
             (no_clip, "the speed is not clipped: a plan can predict vx below vx_min, and eq. (12) divides "
-                      "by the scheduled vx (NOTES.md item 12)"),
+                      "by the scheduled vx (docs/paper-notes.md, one-over-vx)"),
             (delta_from_state, "delta is an input, not a state: take it from inputs[:, 0]"),
         ]
         for value, hint in hints:

@@ -1,7 +1,7 @@
 """Checks for chapter 6, reproducing the paper: the figures of merit of ``result.json``.
 
 * :func:`check_min_clearance`: the clearance along the **continuous** plant path, not only
-  at the samples (CONTRACT.md ``min_clearance_m``).
+  at the samples (``min_clearance_m`` of ``result.json``, docs/file-formats.md).
 * :func:`check_road_violation`: how far eq. (4) at the samples leaves ``[-R_1, R_2]``.
 * :func:`check_solve_time_table`: a row of Tables III/IV (average, maximum, minimum) and
   the NMPC / LPVMPC ratio the paper quotes.

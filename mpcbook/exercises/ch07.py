@@ -1,7 +1,7 @@
 """Checks for chapter 7, linearised stability with python-control.
 
 * :func:`check_critical_euler_speed`: the speed below which forward Euler at ``ts`` makes the
-  lateral modes unstable (NOTES.md item 11), by a root finder.
+  lateral modes unstable (docs/paper-notes.md, euler-low-speed), by a root finder.
 * :func:`check_finite_horizon_gain`: the unconstrained MPC's gain ``K_0`` by backward Riccati
   recursion (``u_0 = -K_0 e_0``).
 * :func:`check_understeer_gradient`: ``K_us`` of the bicycle model of eq. (3), for Table I and

@@ -52,19 +52,72 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--steps", type=_positive_int, default=None, help="number of samples")
     sim.add_argument("--out", default=None, help="output folder (default results/<scenario>-<controller>)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument("--figures", action="store_true", help="also write the run's figures (PNG) beside result.json")
 
     ben = sub.add_parser("bench", help="per-step solve times of every controller path, same-run ratios")
     ben.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ben.add_argument("--repeat", type=_positive_int, default=3, help="repetitions of each run (default 3)")
     ben.add_argument("--quick", action="store_true", help="a few steps per path (for tests)")
 
-    sub.add_parser("scenarios", help="list the built-in scenarios")
+    scn = sub.add_parser("scenarios", help="list the built-in scenarios, show one, or export one to a file")
+    what = scn.add_mutually_exclusive_group()
+    what.add_argument("--show", metavar="NAME", help="print the built-in scenario's TOML file")
+    what.add_argument("--export", nargs=2, metavar=("NAME", "FILE"), help="write the built-in scenario to FILE")
+
+    plo = sub.add_parser("plot", help="draw saved runs: paths, inputs and step times as labelled PNG files")
+    plo.add_argument("results", nargs="+", metavar="RESULT", help="result.json files (or folders holding one)")
+    plo.add_argument("--out", required=True, help="folder for the figures")
+    plo.add_argument("--gif", action="store_true", help="also write the animation of the runs (animation.gif)")
     return parser
+
+
+def _builtin_text(name: str) -> str:
+    from importlib import resources
+
+    from .scenario import builtin_scenarios
+
+    known = builtin_scenarios()
+    if name not in known:
+        raise UsageError(f"mpcbook scenarios: no built-in scenario {name!r} (built-ins: {', '.join(known)})")
+    return resources.files("mpcbook.scenarios").joinpath(f"{name}.toml").read_text()
+
+
+def _file_backend() -> None:
+    """Figures go to files: a non-interactive backend, unless the user chose one (MPLBACKEND)."""
+    import os
+
+    import matplotlib
+
+    if not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    _file_backend()
+    from .plots import save_figures
+    from .simulate import load_result
+
+    runs = [load_result(path) for path in args.results]
+    for path in save_figures(runs, Path(args.out), gif=args.gif):
+        print(f"wrote {path}")
+    return 0
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import builtin_scenarios
 
+    if args.show:
+        print(_builtin_text(args.show), end="")
+        return 0
+    if args.export:
+        name, target = args.export[0], Path(args.export[1])
+        text = _builtin_text(name)
+        if target.exists():
+            raise UsageError(f"mpcbook scenarios: {target} exists; remove it or choose another file")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(text)
+        print(f"wrote {target} (built-in {name}; run it with: mpcbook simulate {target} --controller lpvmpc)")
+        return 0
     for name, description in builtin_scenarios().items():
         print(f"{name:<16} {description}")
     return 0
@@ -72,9 +125,8 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .advice import discretization_warning, lpvmpc_speed_warning
-    from .controllers import make_controller
     from .scenario import load_scenario
-    from .simulate import run_closed_loop
+    from .simulate import simulate
 
     scenario = load_scenario(args.scenario)
     if args.steps is not None:
@@ -89,13 +141,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"warning: {warning}", file=sys.stderr)
     if scenario.note:
         print(f"note: {scenario.source}: {scenario.note}", file=sys.stderr)
-    problem = scenario.control_problem()
-    controller = make_controller(args.controller, problem, solver=args.solver)
     path = out_dir / "result.json"
-    result = run_closed_loop(problem, controller, scenario.initial_state, scenario.steps,
-                             scenario=scenario.name, progress=not args.quiet, checkpoint=path)
+    result = simulate(scenario, args.controller, solver=args.solver, progress=not args.quiet, checkpoint=path)
     result.to_json(path)
     _print_summary(result, path)
+    if args.figures:
+        _file_backend()
+        from .plots import save_figures
+
+        for figure in save_figures([result], out_dir):
+            print(f"  wrote {figure}")
     return 130 if result.interrupted else 0
 
 
@@ -120,6 +175,7 @@ def _print_summary(result, path: Path) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    _file_backend()
     from .quick import is_quick
     from .report import reproduce
 
@@ -137,13 +193,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mpcbook`` console script."""
     from .scenario import ScenarioError
+    from .simulate import ResultError
 
     try:
         args = build_parser().parse_args(argv)
-        handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
+        handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate, "plot": _cmd_plot,
                    "reproduce": _cmd_reproduce, "bench": _cmd_bench}[args.command]
         return handler(args)
-    except (UsageError, ScenarioError) as err:
+    except (UsageError, ScenarioError, ResultError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,35 +1,84 @@
-"""Figures: the paper's Fig. 2-8 and the solve-time distributions, as matplotlib figures.
+"""Figures: the paper's Fig. 2-8, the solve times, and one-call figures of a run.
 
-Every function takes plain data (``result.json`` dictionaries or a
-:class:`mpcbook.controllers.base.ControlProblem`) and returns a ``Figure`` with
-labelled axes and units; nothing here runs a controller.
+Two layers:
+
+* figures of runs, taking :class:`mpcbook.simulate.SimulationResult` objects (or ``result.json``
+  dictionaries) directly, labelled from the runs themselves: :func:`paths`, :func:`inputs`,
+  :func:`solve_times` and :func:`overview` (what ``SimulationResult.plot()`` and ``mpcbook plot``
+  draw);
+* the paper's figures from plain data (label -> result mappings, a reference, the road widths):
+  :func:`fig_paths`, :func:`fig_inputs`, :func:`fig_tangent_construction`, :func:`fig_solve_times`,
+  :func:`animate_overtaking`.
+
+Every function returns a ``Figure`` with labelled axes and units; nothing here runs a controller,
+and importing this module selects no matplotlib backend (the command line picks a file backend
+itself). Colours follow the order of the runs (matplotlib's colour cycle), never their labels.
 """
 
 from __future__ import annotations
 
 import math
-import sys
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
+from typing import Any
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Circle
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-if "ipykernel" not in sys.modules:  # files for the command line; a notebook keeps its inline figures
-    matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+from .constraints import Obstacle, tangent_halfspace
 
-from .constraints import Obstacle, tangent_halfspace  # noqa: E402
+__all__ = ["paths", "inputs", "solve_times", "overview", "save_figures", "named_runs", "road_edges", "draw_road",
+           "fig_paths", "fig_inputs", "fig_tangent_construction", "fig_solve_times", "animate_overtaking",
+           "first_window_inside"]
 
-__all__ = ["COLORS", "road_edges", "draw_road", "fig_paths", "fig_inputs", "fig_tangent_construction",
-           "fig_solve_times", "animate_overtaking", "first_window_inside"]
-
-#: The paper's colours: NMPC blue, LPVMPC red.
-COLORS = {"nmpc": "tab:blue", "lpvmpc": "tab:red"}
+#: Sample time drawn on the step-time axes, s (Table II).
+_TS_LABEL = "sample time ts"
 
 
-def _color(name: str) -> str:
-    return COLORS.get(name.split("/")[0].split(" ")[0], None) or "tab:green"
+def _colors(n: int) -> list:
+    """``n`` colours of matplotlib's cycle, in order (repeating when there are more runs than colours)."""
+    cycle = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
+    return [cycle[i % len(cycle)] for i in range(n)]
+
+
+def _as_dict(result: Any) -> dict:
+    return result.to_dict() if hasattr(result, "to_dict") else dict(result)
+
+
+def named_runs(results: Any) -> list[tuple[str, dict]]:
+    """``(label, result.json dictionary)`` pairs for the figure functions.
+
+    Parameters
+    ----------
+    results : SimulationResult, dict, sequence of them, or mapping label -> result
+        A mapping keeps its labels. Otherwise each run is labelled ``"<controller> (<solver>)"``,
+        prefixed with ``"<scenario>: "`` when the runs come from different scenarios, with
+        ``" #2"``, ``" #3"`` ... added when two labels would coincide.
+    """
+    if isinstance(results, Mapping) and "states" not in results:
+        return [(str(label), _as_dict(res)) for label, res in results.items()]
+    if hasattr(results, "to_dict") or isinstance(results, Mapping):
+        results = [results]
+    runs = [_as_dict(r) for r in results]
+    scenarios = {r.get("scenario", "") for r in runs}
+    labels = []
+    for r in runs:
+        label = f"{r['controller']} ({r['solver']})" if r.get("solver") else str(r["controller"])
+        if len(scenarios) > 1:
+            label = f"{r.get('scenario', '')}: {label}"
+        labels.append(label)
+    out = []
+    for i, (label, r) in enumerate(zip(labels, runs, strict=True)):
+        repeat = labels[:i].count(label)
+        out.append((f"{label} #{repeat + 1}" if repeat else label, r))
+    return out
+
+
+def _road_of(run: dict) -> tuple[np.ndarray, float, float]:
+    road = run.get("road", {})
+    return (np.asarray(run["reference"], dtype=float).reshape(-1, 6),
+            float(road.get("width_right", math.nan)), float(road.get("width_left", math.nan)))
 
 
 def road_edges(reference: np.ndarray, width_right: float, width_left: float) -> tuple[np.ndarray, np.ndarray]:
@@ -41,12 +90,13 @@ def road_edges(reference: np.ndarray, width_right: float, width_left: float) -> 
 
 def draw_road(ax, reference: np.ndarray, width_right: float, width_left: float,
               obstacles=(), margin: float = 0.0) -> None:
-    """Road band (eq. 5), centre reference, and obstacles (eq. 7) on ``ax``."""
-    left, right = road_edges(reference, width_right, width_left)
-    poly = np.vstack([left, right[::-1]])
-    ax.fill(poly[:, 0], poly[:, 1], color="0.92", zorder=0, label="road band (eq. 5)")
-    ax.plot(left[:, 0], left[:, 1], color="0.4", lw=1.0)
-    ax.plot(right[:, 0], right[:, 1], color="0.4", lw=1.0)
+    """Road band (eq. 5), centre reference, and obstacles (eq. 7) on ``ax`` (no band when a width is NaN)."""
+    if math.isfinite(width_right) and math.isfinite(width_left):
+        left, right = road_edges(reference, width_right, width_left)
+        poly = np.vstack([left, right[::-1]])
+        ax.fill(poly[:, 0], poly[:, 1], color="0.92", zorder=0, label="road band (eq. 5)")
+        ax.plot(left[:, 0], left[:, 1], color="0.4", lw=1.0)
+        ax.plot(right[:, 0], right[:, 1], color="0.4", lw=1.0)
     ax.plot(reference[:, 0], reference[:, 1], "k--", lw=0.8, label="reference")
     for j, ob in enumerate(obstacles):
         o = ob if isinstance(ob, Obstacle) else Obstacle(ob["x"], ob["y"], ob["radius"])
@@ -56,9 +106,10 @@ def draw_road(ax, reference: np.ndarray, width_right: float, width_left: float,
             ax.add_patch(Circle((o.x, o.y), o.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
 
 
-def _runs(results: Mapping[str, dict]):
-    for label, res in results.items():
-        yield label, res, np.asarray(res["states"]), np.asarray(res["inputs"]).reshape(-1, 2)
+def _runs(results: Any):
+    runs = named_runs(results)
+    for (label, res), color in zip(runs, _colors(len(runs)), strict=True):
+        yield label, res, np.asarray(res["states"]), np.asarray(res["inputs"]).reshape(-1, 2), color
 
 
 def fig_paths(results: Mapping[str, dict], reference: np.ndarray, width_right: float, width_left: float,
@@ -67,8 +118,9 @@ def fig_paths(results: Mapping[str, dict], reference: np.ndarray, width_right: f
 
     Parameters
     ----------
-    results : mapping
-        Label -> ``result.json`` dictionary.
+    results : mapping or sequence
+        Label -> result (``result.json`` dictionary or SimulationResult), or runs labelled by
+        :func:`named_runs`.
     reference : numpy.ndarray, shape (n, 6)
         Full reference of the scenario.
     width_right, width_left : float
@@ -80,13 +132,14 @@ def fig_paths(results: Mapping[str, dict], reference: np.ndarray, width_right: f
     zoom_radius : float
         Half-width of the zoomed panel, m.
     """
-    obstacles = next(iter(results.values())).get("obstacles", []) if results else []
+    runs = list(_runs(results))
+    obstacles = runs[0][1].get("obstacles", []) if runs else []
     ncols = 2 if zoom is not None else 1
     fig, axes = plt.subplots(1, ncols, figsize=(6.5 * ncols, 5.0), squeeze=False)
     for ax in axes[0]:
         draw_road(ax, reference, width_right, width_left, obstacles)
-        for label, _res, S, _ in _runs(results):
-            ax.plot(S[:, 0], S[:, 1], color=_color(label), lw=1.6, label=label)
+        for label, _res, S, _, color in runs:
+            ax.plot(S[:, 0], S[:, 1], color=color, lw=1.6, label=label)
         ax.set_xlabel("X (m)")
         ax.set_ylabel("Y (m)")
         ax.set_aspect("equal", adjustable="datalim")
@@ -103,29 +156,53 @@ def fig_paths(results: Mapping[str, dict], reference: np.ndarray, width_right: f
     return fig
 
 
-def fig_inputs(results: Mapping[str, dict], which: str, bounds: tuple[float, float], title: str):
+def _input_bounds(run: dict, which: str) -> tuple[float, float] | None:
+    """Bounds of Table II from a run's ``settings`` (rad for the steering, m/s^2), or ``None``."""
+    s = run.get("settings", {})
+    if which == "steering" and "delta_max" in s:
+        return (-float(s["delta_max"]), float(s["delta_max"]))
+    if which == "acceleration" and "a_min" in s and "a_max" in s:
+        return (float(s["a_min"]), float(s["a_max"]))
+    return None
+
+
+def _draw_input(ax, runs: list, which: str, bounds: tuple[float, float] | None) -> None:
+    col = 0 if which == "steering" else 1
+    scale = 180.0 / math.pi if which == "steering" else 1.0  # the steering axis is in degrees
+    for label, res, _, U, color in runs:
+        t = np.arange(len(U)) * res["ts"]
+        ax.step(t, U[:, col] * scale, where="post", color=color, lw=1.3, label=label)
+    if bounds is None and runs:
+        bounds = _input_bounds(runs[0][1], which)
+    if bounds is not None:
+        unit = "deg" if which == "steering" else "m/s²"
+        for j, b in enumerate(bounds):
+            ax.axhline(b * scale, color="0.3", ls=":", lw=1.0,
+                       label=f"bounds {bounds[0] * scale:.3g} / {bounds[1] * scale:.3g} {unit}" if j == 0 else None)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("steering angle δ (deg)" if which == "steering" else "acceleration a (m/s²)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def fig_inputs(results: Any, which: str, bounds: tuple[float, float] | None = None, title: str = ""):
     """Steering angle or acceleration over time with its bounds (Figs. 4, 5, 7, 8).
 
     Parameters
     ----------
+    results : mapping or sequence
+        As :func:`fig_paths`.
     which : {"steering", "acceleration"}
-    bounds : (float, float)
-        Lower and upper input bound (rad for steering, m/s^2 for acceleration); steering is
-        drawn in degrees.
+    bounds : (float, float), optional
+        Lower and upper input bound in the input's SI unit (rad for the steering, m/s^2); the
+        steering and its bounds are drawn in degrees. ``None`` takes Table II's bounds from the
+        first run's ``settings``.
+    title : str
+        Figure title.
     """
-    col = 0 if which == "steering" else 1
-    scale = 180.0 / math.pi if which == "steering" else 1.0
     fig, ax = plt.subplots(figsize=(7.0, 3.4))
-    for label, res, _, U in _runs(results):
-        t = np.arange(len(U)) * res["ts"]
-        ax.step(t, U[:, col] * scale, where="post", color=_color(label), lw=1.3, label=label)
-    for b in bounds:
-        ax.axhline(b * scale, color="0.3", ls=":", lw=1.0)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("steering angle δ (deg)" if which == "steering" else "acceleration a (m/s²)")
+    _draw_input(ax, list(_runs(results)), which, bounds)
     ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -192,21 +269,164 @@ def first_window_inside(reference: np.ndarray, obstacle: Obstacle, horizon: int,
     return max(0, int(idx[0]) - horizon // 2)
 
 
-def fig_solve_times(times: Mapping[str, np.ndarray], title: str = "per-step solve time"):
-    """Distributions of per-step solve times (log scale), one box per controller, ms."""
-    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+def _log_time_axis(axis, values_ms: Iterable[float], ts_ms: float | None) -> tuple[float, float]:
+    """Ticks at 1, 2, 5 x 10^k labelled plainly, minor ticks unlabelled; returns limits (ms) including ``ts``."""
+    values = np.asarray(list(values_ms), dtype=float)
+    values = values[np.isfinite(values) & (values > 0)]
+    lo = values.min() if values.size else 0.1
+    hi = max(values.max() if values.size else 1.0, ts_ms or 0.0)
+    axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))  # 1, 2, 5, 10, 20, 50 ms ...
+    axis.set_major_formatter(FuncFormatter(lambda value, _pos: f"{value:g}"))
+    axis.set_minor_locator(LogLocator(base=10.0, subs=(3.0, 4.0, 6.0, 7.0, 8.0, 9.0)))
+    axis.set_minor_formatter(NullFormatter())
+    return lo / 1.6, hi * 1.6
+
+
+def fig_solve_times(times: Mapping[str, np.ndarray], title: str = "per-step solve time", ts: float = 0.05):
+    """Distributions of per-step solve times (log scale), one box per controller, ms.
+
+    Parameters
+    ----------
+    times : mapping
+        Label -> per-step times, s.
+    title : str
+        Figure title.
+    ts : float
+        Sample time, s, drawn as the real-time budget.
+    """
     labels = list(times)
     data = [1e3 * np.asarray(times[k], dtype=float) for k in labels]
+    fig, ax = plt.subplots(figsize=(7.0, 0.9 + 0.55 * max(2, len(labels))))
     ax.boxplot(data, vert=False, whis=(0, 100))
     ax.set_yticks(range(1, len(labels) + 1), labels)
     ax.set_xscale("log")
+    ax.set_xlim(*_log_time_axis(ax.xaxis, np.concatenate(data) if data else [], 1e3 * ts))
     ax.set_xlabel("wall time per controller step (ms, log scale)")
-    ax.axvline(50.0, color="0.3", ls=":", lw=1.0)
-    ax.text(50.0, len(labels) + 0.4, " ts = 50 ms", fontsize=8, va="center")
+    ax.axvline(1e3 * ts, color="0.3", ls=":", lw=1.0)
+    ax.text(1e3 * ts, 0.97, f"{_TS_LABEL} = {1e3 * ts:g} ms ", transform=ax.get_xaxis_transform(), ha="right",
+            va="top", fontsize=8)
     ax.set_title(title)
     ax.grid(alpha=0.3, axis="x")
     fig.tight_layout()
     return fig
+
+
+def _draw_step_times(ax, runs: list) -> None:
+    ts = runs[0][1]["ts"] if runs else 0.05
+    everything = []
+    for label, res, _, _, color in runs:
+        t = 1e3 * np.asarray(res["solve_time_s"], dtype=float)
+        everything.extend(t)
+        ax.plot(np.arange(len(t)) * res["ts"], t, ".", ms=3, color=color, label=label)
+    ax.set_yscale("log")
+    ax.set_ylim(*_log_time_axis(ax.yaxis, everything, 1e3 * ts))
+    ax.axhline(1e3 * ts, color="0.3", ls=":", lw=1.0, label=f"{_TS_LABEL} = {1e3 * ts:g} ms")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("step time (ms, log scale)")
+    ax.grid(alpha=0.3, which="major")
+    ax.legend(fontsize=8)
+
+
+def paths(results: Any, title: str | None = None, zoom: tuple[float, float] | None = None,
+          zoom_radius: float = 8.0):
+    """Paths of one or more runs over the road band of the first, with its obstacles.
+
+    Parameters
+    ----------
+    results : SimulationResult, dict, or a sequence or mapping of them
+        Labelled by :func:`named_runs` (controller and solver, from the runs).
+    title : str, optional
+        Default: the scenario's name.
+    zoom : (float, float), optional
+        Centre of a second, zoomed panel, m.
+    zoom_radius : float
+        Half-width of the zoomed panel, m.
+    """
+    runs = named_runs(results)
+    if not runs:
+        raise ValueError("paths: no runs to draw")
+    reference, width_right, width_left = _road_of(runs[0][1])
+    return fig_paths(dict(runs), reference, width_right, width_left,
+                     title if title is not None else str(runs[0][1].get("scenario", "")), zoom, zoom_radius)
+
+
+def inputs(results: Any, title: str | None = None):
+    """Steering (deg) and acceleration (m/s^2) of one or more runs, with Table II's bounds from the runs."""
+    runs = list(_runs(results))
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.6), sharex=True)
+    _draw_input(axes[0], runs, "steering", None)
+    _draw_input(axes[1], runs, "acceleration", None)
+    axes[0].set_xlabel("")
+    axes[0].set_title(title if title is not None else "inputs")
+    fig.tight_layout()
+    return fig
+
+
+def solve_times(results: Any, title: str | None = None):
+    """Time per controller step of one or more runs against the time of a sample (log scale, ms)."""
+    fig, ax = plt.subplots(figsize=(7.0, 3.4))
+    _draw_step_times(ax, list(_runs(results)))
+    ax.set_title(title if title is not None else "time per controller step")
+    fig.tight_layout()
+    return fig
+
+
+def overview(results: Any, title: str | None = None):
+    """One figure of one or more runs: paths over the road band, steering, acceleration, step times."""
+    runs = list(_runs(results))
+    if not runs:
+        raise ValueError("overview: no runs to draw")
+    first = runs[0][1]
+    fig = plt.figure(figsize=(11.0, 8.5))
+    grid = fig.add_gridspec(3, 2, height_ratios=(1.5, 1.0, 1.0))
+    ax = fig.add_subplot(grid[0, :])
+    reference, width_right, width_left = _road_of(first)
+    draw_road(ax, reference, width_right, width_left, first.get("obstacles", []))
+    for label, _res, S, _, color in runs:
+        ax.plot(S[:, 0], S[:, 1], color=color, lw=1.6, label=label)
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_aspect("equal", adjustable="box")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(title if title is not None else f"{first.get('scenario', '')}: path over the road band")
+    _draw_input(fig.add_subplot(grid[1, 0]), runs, "steering", None)
+    _draw_input(fig.add_subplot(grid[1, 1]), runs, "acceleration", None)
+    _draw_step_times(fig.add_subplot(grid[2, :]), runs)
+    fig.tight_layout()
+    return fig
+
+
+def save_figures(results: Any, directory, gif: bool = False, dpi: int = 120) -> list:
+    """Write the figures of one or more runs to ``directory`` as PNG files (and the GIF); returns the paths.
+
+    ``paths.png`` (the runs over the road band, with a zoomed panel on the first obstacle),
+    ``inputs.png`` (steering in degrees and acceleration, with Table II's bounds),
+    ``solve_times.png`` (time per step against the sample time), ``overview.png`` (all three in one)
+    and, with ``gif``, ``animation.gif`` (the cars and their predicted horizons, frame by frame).
+    """
+    from pathlib import Path
+
+    runs = dict(named_runs(results))
+    if not runs:
+        raise ValueError("save_figures: no runs to draw")
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    first = next(iter(runs.values()))
+    obstacles = first.get("obstacles", [])
+    zoom = (obstacles[0]["x"], obstacles[0]["y"]) if obstacles else None
+    figures = {"paths.png": paths(runs, zoom=zoom), "inputs.png": inputs(runs), "solve_times.png": solve_times(runs),
+               "overview.png": overview(runs)}
+    written = []
+    for name, fig in figures.items():
+        fig.savefig(out / name, dpi=dpi)
+        plt.close(fig)
+        written.append(out / name)
+    if gif:
+        reference, width_right, width_left = _road_of(first)
+        animate_overtaking(runs, reference, width_right, width_left, out / "animation.gif")
+        written.append(out / "animation.gif")
+    return written
 
 
 def animate_overtaking(results: Mapping[str, dict], reference: np.ndarray, width_right: float,
@@ -215,14 +435,14 @@ def animate_overtaking(results: Mapping[str, dict], reference: np.ndarray, width
     """GIF of the overtaking: each controller's car and its predicted horizon, frame by frame."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
+    results = dict(named_runs(results))
     obstacles = next(iter(results.values())).get("obstacles", [])
     n = min(len(r["inputs"]) for r in results.values())
     frames = frames if frames is not None else range(n)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     draw_road(ax, reference, width_right, width_left, obstacles)
     artists = {}
-    for label in results:
-        c = _color(label)
+    for label, c in zip(results, _colors(len(results)), strict=True):
         artists[label] = (ax.plot([], [], "-", color=c, lw=1.2, alpha=0.6)[0],
                           ax.plot([], [], "o--", color=c, ms=2.5, lw=0.8, label=f"{label} plan")[0],
                           ax.plot([], [], "s", color=c, ms=7, label=label)[0])

@@ -1,5 +1,11 @@
 """The closed loop: a controller on the accurate nonlinear plant, and its result.
 
+``mpcbook.simulate`` is both this module and, called, the function :func:`simulate`::
+
+    import mpcbook as mb
+    res = mb.simulate(mb.load_scenario("paper-obstacle"), "lpvmpc")   # a SimulationResult
+    res.plot(); res.save("results/mine"); mb.load_result("results/mine")
+
 Per sample ``k`` (Algorithm 1, steps 3-7, for either controller):
 
 1. the controller receives the measured plant state ``z_k`` and the input applied at
@@ -25,8 +31,10 @@ import signal
 import sys
 import threading
 import time
+import types
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +43,7 @@ from .controllers.scheduling import fallback_input
 from .metrics import summarize
 from .model import plant_step
 
-__all__ = ["SimulationResult", "run_closed_loop", "VX_PLANT_MIN"]
+__all__ = ["SimulationResult", "ResultError", "run_closed_loop", "simulate", "load_result", "VX_PLANT_MIN"]
 
 #: Below this speed (m/s) the plant stops: the tyre slip of eq. (3) divides by ``vx``.
 VX_PLANT_MIN = 0.1
@@ -85,7 +93,7 @@ class SimulationResult:
     settings: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """Plain-JSON dictionary in the layout of ``result.json`` (docs/file-formats.md; plus ``plans`` and settings)."""
+        """Plain-JSON dictionary in the layout of ``result.json`` (docs/file-formats.md)."""
         out = {
             "scenario": self.scenario, "controller": self.controller, "solver": self.solver,
             "ts": self.ts, "horizon": self.horizon, "obstacles": self.obstacles,
@@ -112,6 +120,105 @@ class SimulationResult:
         tmp.write_text(json.dumps(self.to_dict(), allow_nan=False))
         tmp.replace(path)
         return path
+
+    def save(self, directory: str | Path) -> Path:
+        """Write ``directory/result.json`` (the folder is created); returns the file's path."""
+        return self.to_json(Path(directory) / RESULT_FILE)
+
+    @property
+    def label(self) -> str:
+        """``"<controller> (<solver>)"``: how figures name this run."""
+        return f"{self.controller} ({self.solver})" if self.solver else self.controller
+
+    def plot(self, title: str | None = None):
+        """One figure of the run: the path over the road band, the inputs with their bounds, step times.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            Made with :func:`mpcbook.plots.overview`; nothing is shown or saved.
+        """
+        from .plots import overview
+
+        return overview(self, title=title)
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "result") -> SimulationResult:
+        """The result a ``result.json`` dictionary describes (the inverse of :meth:`to_dict`).
+
+        Raises
+        ------
+        ResultError
+            A required key is missing or has the wrong shape; the message names ``source`` and the key.
+        """
+        if not isinstance(data, dict):
+            raise ResultError(source, "(top level)", "must be a JSON object")
+        for key in _REQUIRED_KEYS:
+            if key not in data:
+                raise ResultError(source, key, "missing (required)")
+        arrays = {}
+        for key, width in (("states", 6), ("inputs", 2), ("reference", 6)):
+            try:
+                value = np.asarray(data[key], dtype=float).reshape(-1, width)
+            except (TypeError, ValueError):
+                raise ResultError(source, key, f"must be a list of rows of {width} numbers") from None
+            arrays[key] = value
+        steps = len(arrays["inputs"])
+        if len(arrays["states"]) != steps + 1:
+            raise ResultError(source, "states", f"has {len(arrays['states'])} rows, expected steps + 1 = {steps + 1}")
+        for key in ("solve_time_s", "status"):
+            if len(data[key]) != steps:
+                raise ResultError(source, key, f"has {len(data[key])} entries, expected one per step ({steps})")
+        road = data.get("road", {})
+        own = data.get("solver_own_time_s")
+        return cls(scenario=str(data["scenario"]), controller=str(data["controller"]),
+                   solver=str(data.get("solver", "")), ts=float(data["ts"]), horizon=int(data["horizon"]),
+                   obstacles=list(data.get("obstacles", [])),
+                   width_right=float(road.get("width_right", math.nan)),
+                   width_left=float(road.get("width_left", math.nan)),
+                   time=np.asarray(data.get("time", np.arange(steps + 1) * float(data["ts"])), dtype=float),
+                   states=arrays["states"], inputs=arrays["inputs"], reference=arrays["reference"],
+                   solve_time_s=[float(x) for x in data["solve_time_s"]], status=[str(s) for s in data["status"]],
+                   plans=[np.asarray(p, dtype=float) for p in data.get("plans", [])],
+                   infos=[{"solver_time_s": t} for t in own] if own else [],
+                   interrupted=bool(data.get("interrupted", False)), terminated=data.get("terminated"),
+                   summary=dict(data.get("summary", {})), settings=dict(data.get("settings", {})))
+
+
+#: File name of a saved result inside its folder.
+RESULT_FILE = "result.json"
+_REQUIRED_KEYS = ("scenario", "controller", "ts", "horizon", "states", "inputs", "reference", "solve_time_s",
+                  "status")
+
+
+class ResultError(ValueError):
+    """An unreadable ``result.json``: ``str(err)`` is ``"<file>: <field>: <problem>"`` on one line."""
+
+    def __init__(self, source: str, field_name: str, problem: str) -> None:
+        self.source, self.field, self.problem = source, field_name, problem
+        super().__init__(f"{source}: {field_name}: {problem}")
+
+
+def load_result(path: str | Path) -> SimulationResult:
+    """Read a saved run: a ``result.json`` file or the folder holding one.
+
+    Raises
+    ------
+    ResultError
+        The file is missing, not JSON, or lacks a required key (one line naming file and key).
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / RESULT_FILE
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ResultError(str(path), "file", "no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ResultError(str(path), "file", f"cannot read: {err}") from None
+    except json.JSONDecodeError as err:
+        raise ResultError(str(path), "json", f"not valid JSON: {err}") from None
+    return SimulationResult.from_dict(data, str(path))
 
 
 def _finite_json(obj):
@@ -307,3 +414,68 @@ def _result(problem: ControlProblem, controller: Controller, scenario: str, stat
         infos=list(infos[:n]), interrupted=interrupted, terminated=terminated, summary=summary,
         settings=_settings(problem),
     )
+
+
+def simulate(scenario: Any, controller: str, steps: int | None = None, *, solver: str | None = None,
+             progress: bool = False, checkpoint: str | Path | None = None, **options: Any) -> SimulationResult:
+    """Run one scenario with one controller on the accurate plant: ``mb.simulate(sc, "lpvmpc")``.
+
+    Parameters
+    ----------
+    scenario : Scenario or str or path
+        A loaded :class:`mpcbook.scenario.Scenario`, a built-in name (``"paper-obstacle"``) or a TOML file.
+    controller : {"lpvmpc", "nmpc"}
+        Built with :func:`mpcbook.controllers.make_controller`.
+    steps : int, optional
+        Closed-loop samples; the scenario's own number when ``None``.
+    solver : str, optional
+        QP solver of the LPVMPC (``"osqp"`` by default, ``"clarabel"``, ``"osqp-fast"``); the NMPC always uses
+        IPOPT, so giving it one is an error.
+    progress : bool
+        Show a progress bar on stderr.
+    checkpoint : path, optional
+        Where to keep the partial ``result.json`` during the run (:func:`run_closed_loop`).
+    **options
+        Changes to the scenario's :class:`mpcbook.params.MPCParams` fields, e.g. ``horizon=12``,
+        ``discretization="zoh"``, ``obstacle_constraint="hard"``.
+
+    Returns
+    -------
+    SimulationResult
+        ``.plot()`` draws it, ``.save(DIR)`` writes ``DIR/result.json``.
+
+    Raises
+    ------
+    ValueError
+        An unknown option or controller, or a solver for the NMPC (the message names it).
+    mpcbook.scenario.ScenarioError
+        The scenario file is invalid, or ``steps`` does not fit its road.
+    """
+    from .controllers import make_controller
+    from .params import MPCParams
+    from .scenario import Scenario, load_scenario
+
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if steps is not None:
+        sc = sc.with_steps(steps)
+    fields = {f.name for f in dataclasses.fields(MPCParams)}
+    unknown = sorted(set(options) - fields)
+    if unknown:
+        raise ValueError(f"simulate: unknown option(s) {', '.join(unknown)}: the options are MPCParams fields "
+                         f"({', '.join(sorted(fields))})")
+    if controller == "nmpc" and solver is not None:
+        raise ValueError("simulate: solver= applies to the lpvmpc only (the nmpc always uses IPOPT)")
+    problem = sc.control_problem(sc.mpc.with_(**options) if options else None)
+    ctrl = make_controller(controller, problem, solver=solver)
+    return run_closed_loop(problem, ctrl, sc.initial_state, sc.steps, scenario=sc.name, progress=progress,
+                           checkpoint=checkpoint)
+
+
+class _CallableModule(types.ModuleType):
+    """``mpcbook.simulate`` is this module, and calling it calls :func:`simulate` (``mb.simulate(sc, "nmpc")``)."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> SimulationResult:
+        return simulate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -8,7 +8,7 @@ Two independent linearisations of ``z_dot = f(z, u)`` (eq. 3) at an operating po
 * CasADi's exact, algorithmic Jacobian of the *same* function
   (:func:`casadi_jacobians`).
 
-The state and input orderings are those of :data:`mpcbook.params.STATE_NAMES` and ``INPUT_NAMES``, ``z = [X, Y, vx, vy, psi, omega]``
+The state and input orderings are ``z = [X, Y, vx, vy, psi, omega]``
 and ``u = [delta, a]`` (:data:`mpcbook.params.STATE_NAMES`, :data:`~mpcbook.params.INPUT_NAMES`).
 
 Operating points

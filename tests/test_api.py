@@ -1,0 +1,206 @@
+"""The public API (``import mpcbook as mb``), the figures of runs, and the commands that draw them."""
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pytest
+
+import mpcbook as mb
+from mpcbook.cli import main
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+STEPS = 12  # enough samples for every figure; the obstacle is not reached
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    sc = mb.load_scenario("paper-obstacle")
+    return sc, mb.simulate(sc, "lpvmpc", steps=STEPS), mb.simulate(sc, "nmpc", steps=STEPS)
+
+
+def test_import_loads_nothing_heavy_and_chooses_no_backend():
+    code = ("import sys, mpcbook as mb; assert mb.__version__; "
+            "print(sorted(m for m in ('matplotlib', 'cvxpy', 'casadi') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_plots_keep_the_users_backend():
+    code = ("import matplotlib; matplotlib.use('svg'); import mpcbook.plots, matplotlib.pyplot as plt; "
+            "plt.figure(); print(matplotlib.get_backend())")
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.strip() == "svg"
+    env["MPLBACKEND"] = "pdf"
+    code = "import mpcbook.plots, matplotlib; print(matplotlib.get_backend())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.strip() == "pdf"
+
+
+def test_simulate_runs_the_scenario_with_the_options(runs):
+    sc, lpv, nmpc = runs
+    assert isinstance(lpv, mb.SimulationResult) and lpv.controller == "lpvmpc" and nmpc.controller == "nmpc"
+    assert lpv.states.shape == (STEPS + 1, 6) and np.array_equal(lpv.states[0], sc.initial_state)
+    short = mb.simulate("paper-rt", "lpvmpc", steps=3, horizon=5, solver="clarabel")
+    assert short.horizon == 5 and short.settings["horizon"] == 5 and short.solver == "clarabel"
+    assert short.scenario == "paper-rt" and len(short.inputs) == 3
+    # the module is still a module: the stable names keep working beside the call
+    from mpcbook.simulate import run_closed_loop
+
+    assert mb.simulate.run_closed_loop is run_closed_loop and callable(mb.simulate)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"horizn": 5}, "unknown option.*horizn"),
+    ({"solver": "osqp", "controller": "nmpc"}, "solver= applies to the lpvmpc only"),
+])
+def test_simulate_rejects_bad_options_with_one_line(kwargs, message):
+    controller = kwargs.pop("controller", "lpvmpc")
+    with pytest.raises(ValueError, match=message) as err:
+        mb.simulate("paper-rt", controller, steps=2, **kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_simulate_rejects_steps_beyond_the_road():
+    with pytest.raises(mb.ScenarioError, match=r"--steps: must be an integer in \[1, 293\]"):
+        mb.simulate("paper-rt", "lpvmpc", steps=10_000)
+
+
+def test_save_and_load_round_trip(runs, tmp_path):
+    _, lpv, _ = runs
+    path = lpv.save(tmp_path / "run")
+    assert path == tmp_path / "run" / "result.json" and path.is_file()
+    for source in (tmp_path / "run", path):
+        again = mb.load_result(source)
+        assert np.array_equal(again.states, lpv.states) and np.array_equal(again.inputs, lpv.inputs)
+        assert again.summary == lpv.summary and again.status == lpv.status and again.settings == lpv.settings
+        assert again.to_dict() == lpv.to_dict()  # nothing lost on the way through the file
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda d: d.pop("states"), "states: missing"),
+    (lambda d: d.update(inputs=d["inputs"][:-1]), "states: has"),
+    (lambda d: d.update(status=d["status"][:-1]), "status: has"),
+    (lambda d: d.update(reference="north"), "reference: must be a list of rows of 6 numbers"),
+])
+def test_load_result_names_the_broken_key(runs, tmp_path, edit, field):
+    data = runs[1].to_dict()
+    edit(data)
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(mb.ResultError, match=re.escape(f"{path}: {field}")):
+        mb.load_result(path)
+    path.write_text("{not json")
+    with pytest.raises(mb.ResultError, match="json: not valid JSON"):
+        mb.load_result(tmp_path)
+
+
+def test_runs_are_labelled_from_themselves_and_coloured_by_order(runs):
+    from mpcbook.plots import fig_paths, named_runs
+
+    _, lpv, nmpc = runs
+    assert [label for label, _ in named_runs([lpv, nmpc])] == ["lpvmpc (osqp)", "nmpc (ipopt)"]
+    assert [label for label, _ in named_runs([lpv, lpv])] == ["lpvmpc (osqp)", "lpvmpc (osqp) #2"]
+    other = mb.simulate("paper-rt", "lpvmpc", steps=2)
+    assert [label for label, _ in named_runs([lpv, other])] == ["paper-obstacle: lpvmpc (osqp)",
+                                                                "paper-rt: lpvmpc (osqp)"]
+    ref = lpv.reference
+
+    def colours(labels):
+        fig = fig_paths(dict(zip(labels, (lpv, nmpc), strict=True)), ref, lpv.width_right, lpv.width_left, "t")
+        lines = [line for line in fig.axes[0].get_lines() if line.get_label() in labels]
+        return [matplotlib.colors.to_hex(line.get_color()) for line in lines]
+
+    first = colours(["nmpc run", "lpvmpc run"])
+    assert first == colours(["lpvmpc-x", "nmpc-y"]) == colours(["a", "b"])  # the label never picks the colour
+    assert first[0] != first[1]
+
+
+def test_overview_and_inputs_draw_the_bounds_in_the_axis_units(runs):
+    sc, lpv, nmpc = runs
+    fig = lpv.plot()
+    labels = {ax.get_xlabel() for ax in fig.axes} | {ax.get_ylabel() for ax in fig.axes}
+    assert {"X (m)", "Y (m)", "steering angle δ (deg)", "acceleration a (m/s²)", "time (s)"} <= labels
+    fig = mb.plots.inputs([lpv, nmpc])
+    steering, acceleration = fig.axes
+
+    def bounds(ax):
+        return sorted(line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == ":")
+
+    assert np.allclose(bounds(steering), [-math.degrees(sc.mpc.delta_max), math.degrees(sc.mpc.delta_max)])
+    assert np.allclose(bounds(acceleration), [sc.mpc.a_min, sc.mpc.a_max])
+    traces = [line for line in steering.get_lines() if line.get_label() == "lpvmpc (osqp)"]
+    assert np.allclose(traces[0].get_ydata()[:STEPS], np.degrees(lpv.inputs[:, 0]))  # drawn in degrees
+
+
+def test_the_readme_api_example_runs(tmp_path, monkeypatch):
+    text = README.read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.DOTALL)
+    assert len(blocks) == 1, "README.md has one Python example"
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)  # noqa: S102 - the documented example itself
+    lpv, nmpc, again = namespace["lpv"], namespace["nmpc"], namespace["again"]
+    assert lpv.summary["failures"] == 0 and nmpc.horizon == 10
+    assert (tmp_path / "results" / "mine" / "result.json").is_file()
+    assert np.array_equal(again.states, lpv.states)
+    assert namespace["fig"].axes and lpv.summary["min_clearance_m"] >= 0.0
+
+
+def test_plot_command_writes_labelled_figures(runs, tmp_path, capsys):
+    _, lpv, nmpc = runs
+    lpv.save(tmp_path / "lpv")
+    nmpc.save(tmp_path / "nmpc")
+    out = tmp_path / "figures"
+    assert main(["plot", str(tmp_path / "lpv" / "result.json"), str(tmp_path / "nmpc"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for name in ("paths.png", "inputs.png", "solve_times.png", "overview.png"):
+        width, height = _png_size(out / name)
+        assert width > 300 and height > 200 and f"wrote {out / name}" in printed
+    assert not (out / "animation.gif").exists()
+
+
+def test_simulate_command_writes_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "paper-rt", "--controller", "lpvmpc", "--steps", "5", "--out", str(out), "--quiet",
+                 "--figures"]) == 0
+    assert (out / "result.json").is_file() and _png_size(out / "paths.png")[0] > 300
+    assert _png_size(out / "inputs.png")[0] > 300
+
+
+def test_plot_command_rejects_a_missing_file_with_one_line(tmp_path, capsys):
+    assert main(["plot", str(tmp_path / "nothing.json"), "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"error: {tmp_path / 'nothing.json'}: file: no such file\n"
+
+
+def test_scenarios_show_and_export(tmp_path, capsys):
+    from importlib import resources
+
+    builtin = resources.files("mpcbook.scenarios").joinpath("paper-obstacle.toml").read_text()
+    assert main(["scenarios", "--show", "paper-obstacle"]) == 0
+    assert capsys.readouterr().out == builtin
+    target = tmp_path / "mine.toml"
+    assert main(["scenarios", "--export", "paper-obstacle", str(target)]) == 0
+    assert tomllib.loads(target.read_text()) == tomllib.loads(builtin)
+    exported, original = mb.load_scenario(target), mb.load_scenario("paper-obstacle")
+    assert np.array_equal(exported.road_x, original.road_x) and exported.mpc == original.mpc
+    capsys.readouterr()
+    assert main(["scenarios", "--export", "paper-obstacle", str(target)]) == 2  # never overwrites
+    assert "exists" in capsys.readouterr().err
+    assert main(["scenarios", "--show", "paper-nothing"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1

@@ -13,7 +13,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[test,bench,book]"
 	touch $(STAMP)
 
 reproduce: $(STAMP)
@@ -27,9 +27,9 @@ test: $(STAMP)
 chapters: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m mpcbook.book --execute-only
 
-# render every chapter with outputs and figures to HTML in build/book/
+# the HTML book (Jupyter Book, warnings as errors) in build/book/_build/html/; QUICK=1 from shortened runs
 book: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m mpcbook.book --out build/book
+	MPLBACKEND=Agg $(BIN)/python -m mpcbook.book --out build/book $(if $(QUICK),--quick)
 
 bench: $(STAMP)
 	$(BIN)/mpcbook bench

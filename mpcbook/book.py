@@ -1,29 +1,32 @@
-"""Execute the chapters and render them as a book of HTML pages.
+"""Execute the chapters, and build the book from the executed notebooks.
 
 ::
 
-    python -m mpcbook.book --out build/book     # execute every chapter, write HTML + index.html
+    python -m mpcbook.book --out build/book     # execute every chapter, then build the HTML book
     python -m mpcbook.book --execute-only       # execute every chapter, write nothing
     python -m mpcbook.book --quick ...          # the same with MPCBOOK_QUICK=1 (shortened loops)
 
 The chapters are jupytext MyST notebooks (``chapters/NN_*.md``) stored without outputs.
-Each is read with jupytext, executed top to bottom by nbclient in a fresh ``python3``
-kernel that runs *this* interpreter (:class:`ThisPythonKernelManager`, and checked after
-every run), with the working directory a fresh temporary folder, and
-rendered with nbconvert. The tests (``tests/test_chapters.py``) call
-:func:`execute_chapter` with ``quick=True``; ``make chapters`` and ``make book`` run them
-unshortened.
+Each is read with jupytext and executed top to bottom by nbclient in a fresh ``python3``
+kernel that runs *this* interpreter (:class:`ThisPythonKernelManager`, checked after every
+run), in a fresh temporary working directory. The tests (``tests/test_chapters.py``) call
+:func:`execute_chapter` with ``quick=True`` and build the book from those same runs, so no
+chapter is executed twice; ``make chapters`` and ``make book`` run them unshortened.
 
-Code cells tagged ``solution`` (the reference solutions of the exercises) are folded in
-the HTML: their code and output sit in a closed ``<details>`` block.
+The book itself is a Jupyter Book 1.x (Sphinx) project whose sources are ``docs/``: its
+configuration (``docs/_config.yml``), its table of contents (``docs/_toc.yml``) and the
+reference pages. :func:`stage_book` assembles ``docs/`` and the executed notebooks in one
+folder, and :func:`build_html` renders it with warnings as errors; the book never executes
+anything itself (docs/design.md, "The book").
 """
 
 from __future__ import annotations
 
 import argparse
-import html
 import os
 import re
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -39,13 +42,18 @@ from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernel
 
 from .quick import ENV_VAR
 
-__all__ = ["find_chapters", "execute_chapter", "render_html", "build_book", "ChapterRun", "main"]
+__all__ = ["find_chapters", "execute_chapter", "write_notebook", "stage_book", "build_html", "build_book",
+           "ChapterRun", "ChapterError", "BookError", "main"]
 
-#: Where the chapters live in a checkout (the package sits beside them).
-CHAPTERS_DIR = Path(__file__).resolve().parents[1] / "chapters"
+#: The checkout: the package sits beside ``chapters/`` and ``docs/``.
+ROOT = Path(__file__).resolve().parents[1]
+#: Where the chapters live in a checkout.
+CHAPTERS_DIR = ROOT / "chapters"
+#: The book's sources: configuration, table of contents, reference pages.
+DOCS_DIR = ROOT / "docs"
 #: Seconds a single cell may run before the chapter is declared failed.
 CELL_TIMEOUT_S = 1200
-#: Tag of the exercise solution cells (folded in the HTML).
+#: Tag of the exercise solution cells (folded in the book by sphinx-exercise's solution directives).
 SOLUTION_TAG = "solution"
 
 _CHECK_SOURCE = "import os as _os, sys as _sys\nprint(_sys.executable)\nprint(_os.environ.get({var!r}, ''))"
@@ -67,6 +75,10 @@ class ThisPythonKernelManager(AsyncKernelManager):
 
 class ChapterError(RuntimeError):
     """A chapter failed to execute: the message names the chapter and the failing cell."""
+
+
+class BookError(RuntimeError):
+    """The book did not build: the message lists Sphinx's warnings and errors."""
 
 
 @dataclass
@@ -171,95 +183,100 @@ def execute_chapter(path: Path | str, quick: bool = False, timeout: int = CELL_T
     return ChapterRun(path, chapter_title(notebook, path.stem), notebook, seconds)
 
 
-def _output_html(output: nbformat.NotebookNode) -> str:
-    """One cell output as plain HTML for the folded solution block."""
-    if output.output_type == "stream":
-        return f"<pre>{html.escape(output.text)}</pre>"
-    data = output.get("data", {})
-    if "image/png" in data:
-        return f'<img src="data:image/png;base64,{data["image/png"].strip()}">'
-    if "text/plain" in data:
-        return f"<pre>{html.escape(data['text/plain'])}</pre>"
-    return ""
+def write_notebook(run: ChapterRun, directory: Path | str, quick: bool) -> Path:
+    """Save an executed chapter as ``directory/<stem>.ipynb``, with how it was run in its metadata."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    notebook = nbformat.from_dict(run.notebook)
+    notebook.metadata["mpcbook"] = {"source": run.path.name, "quick": quick, "seconds": round(run.seconds, 1)}
+    path = directory / f"{run.path.stem}.ipynb"
+    nbformat.write(notebook, path)
+    return path
 
 
-def _fold_solutions(notebook: nbformat.NotebookNode) -> nbformat.NotebookNode:
-    """Fold each ``solution`` cell, its code and its output, into a ``<details>`` block."""
-    nb = nbformat.from_dict(notebook)
-    cells = []
-    for cell in nb.cells:
-        tags = cell.get("metadata", {}).get("tags", [])
-        if cell.cell_type == "code" and SOLUTION_TAG in tags:
-            outputs = "".join(_output_html(o) for o in cell.get("outputs", []))
-            cells.append(nbformat.v4.new_markdown_cell(
-                "<details><summary>Solution (click to unfold)</summary>\n\n"
-                f"<pre><code>{html.escape(cell.source)}</code></pre>\n\n{outputs}\n\n</details>"))
-            continue  # the cell itself is replaced by its folded copy
-        cells.append(cell)
-    nb.cells = cells
-    return nb
+def stage_book(notebooks: dict[str, Path], stage: Path | str, docs: Path | str = DOCS_DIR) -> Path:
+    """Assemble the book's sources in ``stage``: a copy of ``docs/`` with the executed chapters.
 
+    Parameters
+    ----------
+    notebooks : dict
+        Chapter stem (``"01_bicycle_model"``) -> executed notebook (``.ipynb``).
+    stage : path-like
+        Emptied and filled: ``stage/_config.yml``, ``stage/_toc.yml``, the reference pages,
+        and ``stage/chapters/<stem>.ipynb``.
+    docs : path-like
+        The book's sources.
 
-def render_html(run: ChapterRun, out_path: Path | str, previous: tuple[str, str] | None = None,
-                following: tuple[str, str] | None = None) -> Path:
-    """Write an executed chapter as a self-contained HTML page (figures embedded).
-
-    ``previous`` and ``following`` are ``(file name, title)`` of the neighbouring
-    chapters, linked at the bottom of the page with the index.
+    Raises
+    ------
+    BookError
+        The table of contents names a chapter that has no executed notebook.
     """
-    from nbconvert import HTMLExporter
+    stage, docs = Path(stage), Path(docs)
+    if stage.exists():
+        shutil.rmtree(stage)
+    shutil.copytree(docs, stage, ignore=shutil.ignore_patterns("_build", ".ipynb_checkpoints"))
+    wanted = re.findall(r"file:\s*chapters/(\S+)", (docs / "_toc.yml").read_text(encoding="utf-8"))
+    missing = [name for name in wanted if name not in notebooks]
+    if missing:
+        raise BookError(f"no executed notebook for {', '.join(missing)} (the table of contents lists them)")
+    (stage / "chapters").mkdir()
+    for name in wanted:
+        notebook = nbformat.read(notebooks[name], as_version=4)
+        for cell in notebook.cells:  # the book numbers its chapters: "# 1. Title" becomes "# Title"
+            if cell.cell_type == "markdown" and re.search(r"^#\s", cell.source, flags=re.MULTILINE):
+                cell.source = re.sub(r"^(#\s+)\d+\.\s+", r"\1", cell.source, count=1, flags=re.MULTILINE)
+                break
+        nbformat.write(notebook, stage / "chapters" / f"{name}.ipynb")
+    return stage
 
-    exporter = HTMLExporter(template_name="lab")
-    body, _ = exporter.from_notebook_node(_fold_solutions(run.notebook),
-                                          resources={"metadata": {"name": run.title}})
-    nav = ['<a href="index.html">Contents</a>']
-    if previous:
-        nav.insert(0, f'<a href="{previous[0]}">&larr; {html.escape(previous[1])}</a>')
-    if following:
-        nav.append(f'<a href="{following[0]}">{html.escape(following[1])} &rarr;</a>')
-    footer = f'<nav style="margin:2em;font-size:1.1em">{" | ".join(nav)}</nav>'
-    body = body.replace("</body>", f"{footer}\n</body>", 1)
-    out_path = Path(out_path)
-    out_path.write_text(body, encoding="utf-8")
-    return out_path
 
+def build_html(stage: Path | str, out: Path | str) -> Path:
+    """Build the staged book with Jupyter Book, warnings as errors; returns the path of ``index.html``.
 
-def _index_html(entries: list[tuple[str, str, float]], quick: bool = False) -> str:
-    items = "\n".join(f'  <li><a href="{name}">{html.escape(title)}</a> '
-                      f'<small>(executed in {seconds:.0f} s)</small></li>' for name, title, seconds in entries)
-    note = (f" <strong>Shortened build</strong> ({ENV_VAR}=1): long loops were cut; "
-            "<code>make book</code> builds the full chapters." if quick else "")
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>mpcbook: the chapters</title>
-<style>body{{font-family:sans-serif;max-width:46em;margin:3em auto;line-height:1.5}}</style></head>
-<body>
-<h1>mpcbook: NMPC and LPVMPC for obstacle avoidance</h1>
-<p>The chapters of the book, executed from <code>chapters/*.md</code> with every output and figure.
-Open them in order; each one ends with exercises.{note}</p>
-<ol>
-{items}
-</ol>
-</body></html>
-"""
+    The HTML lands in ``out/_build/html``. Nothing is executed (``execute_notebooks: off``).
+
+    Raises
+    ------
+    BookError
+        Sphinx reported a warning or an error; the message quotes them.
+    """
+    stage, out = Path(stage), Path(out)
+    jb = Path(sys.executable).with_name("jupyter-book")
+    if not jb.exists():
+        raise BookError(f"{jb} not found: install the book extra (pip install -e '.[book]')")
+    html_dir = out / "_build" / "html"
+    if html_dir.exists():
+        shutil.rmtree(html_dir)  # never serve a page of a previous build
+    cmd = [str(jb), "build", str(stage), "--path-output", str(out), "--all", "-W", "--keep-going", "-q"]
+    env = dict(os.environ, MPLBACKEND="Agg", PYDEVD_DISABLE_FILE_VALIDATION="1")
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    index = html_dir / "index.html"
+    if done.returncode != 0 or not index.is_file():
+        lines = [line for line in (done.stdout + done.stderr).splitlines()
+                 if "WARNING" in line or "ERROR" in line or "Error" in line or "error" in line]
+        raise BookError("the book did not build (warnings are errors):\n" + "\n".join(lines or
+                        (done.stdout + done.stderr).splitlines()[-40:]))
+    return index
 
 
 def build_book(chapters: list[Path], out: Path | str | None, quick: bool = False,
                timeout: int = CELL_TIMEOUT_S, stream=None) -> list[str]:
-    """Execute ``chapters`` in order and, when ``out`` is given, write HTML and ``index.html``.
+    """Execute ``chapters`` in order and, when ``out`` is given, build the book into ``out``.
 
-    Prints one line per chapter. A failing chapter is reported and the others still run.
+    Prints one line per chapter and the build's time. A failing chapter is reported and the
+    others still run; the book is built only when every chapter executed.
 
     Returns
     -------
     list of str
-        The failure messages (empty when every chapter executed).
+        The failure messages (empty when every chapter executed and the book built).
     """
     stream = stream or sys.stdout
-    out_dir = Path(out) if out is not None else None
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    runs: list[ChapterRun] = []
     failures: list[str] = []
+    notebooks: dict[str, Path] = {}
+    out_dir = Path(out) if out is not None else None
+    executed = out_dir / "executed" if out_dir is not None else None
     for i, path in enumerate(chapters, start=1):
         print(f"[{i}/{len(chapters)}] {path.name} ...", end=" ", file=stream, flush=True)
         try:
@@ -268,18 +285,17 @@ def build_book(chapters: list[Path], out: Path | str | None, quick: bool = False
             print("FAILED", file=stream, flush=True)
             failures.append(str(err))
             continue
-        runs.append(run)
         print(f"ok ({run.seconds:.1f} s)", file=stream, flush=True)
-    if out_dir is not None:
-        names = [run.path.stem + ".html" for run in runs]
-        for j, run in enumerate(runs):
-            prev = (names[j - 1], runs[j - 1].title) if j > 0 else None
-            nxt = (names[j + 1], runs[j + 1].title) if j + 1 < len(runs) else None
-            render_html(run, out_dir / names[j], prev, nxt)
-        index = out_dir / "index.html"
-        index.write_text(_index_html([(n, r.title, r.seconds) for n, r in zip(names, runs, strict=True)], quick),
-                         encoding="utf-8")
-        print(f"wrote {len(runs)} chapters and {index}", file=stream)
+        if executed is not None:
+            notebooks[path.stem] = write_notebook(run, executed, quick)
+    if out_dir is not None and not failures:
+        start = time.perf_counter()
+        try:
+            index = build_html(stage_book(notebooks, out_dir / "source"), out_dir)
+        except BookError as err:
+            failures.append(str(err))
+        else:
+            print(f"built the book in {time.perf_counter() - start:.0f} s: {index}", file=stream)
     for message in failures:
         print(f"\n{message}", file=sys.stderr)
     return failures
@@ -289,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     """Command line of ``python -m mpcbook.book``; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m mpcbook.book", description=__doc__.split("\n\n")[0])
     mode = parser.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--out", type=Path, help="write the HTML book to this folder (with index.html)")
+    mode.add_argument("--out", type=Path, help="build the book into this folder (OUT/_build/html/index.html)")
     mode.add_argument("--execute-only", action="store_true", help="execute every chapter, write nothing")
     parser.add_argument("--quick", action="store_true", help=f"set {ENV_VAR}=1 (shortened loops)")
     parser.add_argument("--chapters", type=Path, default=CHAPTERS_DIR, help="folder of the chapters")

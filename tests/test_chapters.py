@@ -1,17 +1,19 @@
-"""Every chapter executes top to bottom (MPCBOOK_QUICK=1), and the book builder works.
+"""Every chapter executes top to bottom (MPCBOOK_QUICK=1), and the chapter runner works.
 
 One test per ``chapters/NN_*.md`` found, so a new chapter is picked up without an edit.
 Each runs in a fresh ``python3`` kernel that is checked to be this interpreter, with a
-temporary working directory (:func:`mpcbook.book.execute_chapter`).
+temporary working directory (:func:`mpcbook.book.execute_chapter`), once per session: the
+book's browser test builds the book from the same runs (``conftest.chapter_runs``).
 """
 
+import re
 import sys
 import textwrap
 
 import nbformat
 import pytest
 
-from mpcbook.book import ChapterError, build_book, execute_chapter, find_chapters, main
+from mpcbook.book import BookError, ChapterError, build_book, execute_chapter, find_chapters, main, stage_book
 from mpcbook.quick import is_quick
 
 CHAPTERS = find_chapters()
@@ -36,8 +38,8 @@ def test_chapters_are_found():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("chapter", CHAPTERS, ids=[p.stem for p in CHAPTERS])
-def test_chapter_executes(chapter, tmp_path):
-    run = execute_chapter(chapter, quick=True, timeout=600, workdir=tmp_path)
+def test_chapter_executes(chapter, chapter_runs):
+    run = chapter_runs.get(chapter)
     errors = [o for c in run.notebook.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.output_type == "error"]
     assert not errors
@@ -78,6 +80,22 @@ def test_chapter_ends_with_checked_exercises(chapter):
     assert cells.index(solutions[0]) > cells.index(stubs[0])  # exercises at the end: stub, check, solution
 
 
+@pytest.mark.parametrize("chapter", CHAPTERS, ids=[p.stem for p in CHAPTERS])
+def test_exercises_use_the_books_directives(chapter):
+    """Each exercise is an ``exercise`` directive; its solution cell sits between its ``solution-start``
+    (folded: ``:class: dropdown``) and a ``solution-end``, so the book folds exactly the reference solution."""
+    text = chapter.read_text(encoding="utf-8")
+    labels = re.findall(r"^```\{exercise\} .+\n:label: (ex-\d+-\d+)$", text, flags=re.MULTILINE)
+    number = int(chapter.name[:2])
+    assert labels == [f"ex-{number}-{i}" for i in range(1, len(labels) + 1)] and labels
+    blocks = re.findall(r"^```\{solution-start\} (\S+)\n:class: dropdown\n```\n\n(.*?)^```\{solution-end\}$", text,
+                        flags=re.MULTILINE | re.DOTALL)
+    assert [label for label, _ in blocks] == labels
+    for _, body in blocks:
+        assert body.count("```{code-cell}") == 1 and "solution" in body.split("---")[1 if "---" in body else 0]
+    assert "**Exercise" not in text  # no exercise left outside the directive
+
+
 def _write(tmp_path, name, body):
     path = tmp_path / name
     path.write_text(HEADER + textwrap.dedent(body), encoding="utf-8")
@@ -85,25 +103,16 @@ def _write(tmp_path, name, body):
 
 
 @pytest.mark.slow
-def test_book_renders_index_folds_solutions_and_reports_failures(tmp_path, capsys):
+def test_runner_reports_failures_and_keeps_going(tmp_path, capsys):
     chapters = tmp_path / "chapters"
     chapters.mkdir()
     _write(chapters, "01_first.md", """
-        # First chapter
+        # 1. First chapter
 
         ```{code-cell} ipython3
         import os
         from mpcbook.quick import is_quick
         print("quick:", is_quick(), "cwd:", os.getcwd())
-        import matplotlib.pyplot as plt
-        plt.plot([0, 1], [0, 1])
-        plt.xlabel("time (s)");
-        ```
-
-        ```{code-cell} ipython3
-        :tags: [solution]
-        answer = 6 * 7
-        print("the answer is", answer)
         ```
         """)
     _write(chapters, "02_broken.md", """
@@ -120,24 +129,33 @@ def test_book_renders_index_folds_solutions_and_reports_failures(tmp_path, capsy
         print("still executed after a broken chapter")
         ```
         """)
-    out = tmp_path / "book"
-    failures = build_book(find_chapters(chapters), out, quick=False, timeout=60)
+    failures = build_book(find_chapters(chapters), None, quick=False, timeout=60)
     assert len(failures) == 1 and "02_broken.md" in failures[0] and "deliberately broken" in failures[0]
     printed = capsys.readouterr().out
     assert "[1/3] 01_first.md ... ok" in printed and "[2/3] 02_broken.md ... FAILED" in printed
-    index = (out / "index.html").read_text()
-    assert index.index("01_first.html") < index.index("03_last.html") and "02_broken" not in index
-    assert "Shortened build" not in index
-    first = (out / "01_first.html").read_text()
-    assert "quick: False" in first and "mpcbook-chapter-" in first  # unshortened, fresh temp cwd
-    assert "data:image/png;base64" in first or "image/png" in first  # the figure is embedded
-    fold = first[first.index("<details><summary>Solution"):first.index("</details>")]
-    assert "answer = 6 * 7" in fold and "the answer is 42" in fold  # code and output folded ...
-    assert first.count("answer = 6 * 7") == 1 and first.count("the answer is 42") == 1  # ... and only there
-    assert 'href="03_last.html"' in first  # next-chapter link
+    assert "[3/3] 03_last.md ... ok" in printed
+    run = execute_chapter(chapters / "01_first.md", quick=False, timeout=60)
+    assert "quick: False" in run.notebook.cells[1].outputs[0]["text"]
+    assert "mpcbook-chapter-" in run.notebook.cells[1].outputs[0]["text"]  # a fresh temporary working directory
     assert main(["--chapters", str(chapters), "--execute-only", "--quick", "03"]) == 0
     assert main(["--chapters", str(chapters), "--execute-only", "02"]) == 1
     assert main(["--chapters", str(chapters), "--execute-only", "09"]) == 2
+
+
+def test_stage_copies_the_docs_and_numbers_chapters_once(tmp_path):
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "_toc.yml").write_text("format: jb-book\nroot: index\nchapters:\n  - file: chapters/01_a\n"
+                                   "  - file: chapters/02_b\n")
+    (docs / "index.md").write_text("# Index\n")
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell("(label)=\n# 1. A title\n\n## 1.1 A part")])
+    nbformat.write(nb, tmp_path / "01_a.ipynb")
+    with pytest.raises(BookError, match="no executed notebook for 02_b"):
+        stage_book({"01_a": tmp_path / "01_a.ipynb"}, tmp_path / "stage", docs)
+    stage = stage_book({"01_a": tmp_path / "01_a.ipynb", "02_b": tmp_path / "01_a.ipynb"}, tmp_path / "stage", docs)
+    assert (stage / "index.md").read_text() == "# Index\n"
+    staged = nbformat.read(stage / "chapters" / "01_a.ipynb", as_version=4)
+    assert staged.cells[0].source == "(label)=\n# A title\n\n## 1.1 A part"  # the book adds "1." itself
 
 
 @pytest.mark.slow

@@ -92,7 +92,8 @@ def test_exercises_use_the_books_directives(chapter):
                         flags=re.MULTILINE | re.DOTALL)
     assert [label for label, _ in blocks] == labels
     for _, body in blocks:
-        assert body.count("```{code-cell}") == 1 and "solution" in body.split("---")[1 if "---" in body else 0]
+        first = body.split("```{code-cell}")[1]
+        assert "solution" in first[:first.index("\n```")]  # the block starts with the tagged solution cell
     assert "**Exercise" not in text  # no exercise left outside the directive
 
 

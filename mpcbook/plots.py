@@ -106,6 +106,18 @@ def draw_road(ax, reference: np.ndarray, width_right: float, width_left: float,
             ax.add_patch(Circle((o.x, o.y), o.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
 
 
+def _draw_paths(ax, runs: list, reference: np.ndarray, width_right: float, width_left: float, obstacles,
+                adjustable: str) -> None:
+    """The runs' paths over the road band and the obstacles, on equal axes in m."""
+    draw_road(ax, reference, width_right, width_left, obstacles)
+    for label, _res, S, _, color in runs:
+        ax.plot(S[:, 0], S[:, 1], color=color, lw=1.6, label=label)
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_aspect("equal", adjustable=adjustable)
+    ax.grid(alpha=0.3)
+
+
 def _runs(results: Any):
     runs = named_runs(results)
     for (label, res), color in zip(runs, _colors(len(runs)), strict=True):
@@ -137,13 +149,7 @@ def fig_paths(results: Mapping[str, dict], reference: np.ndarray, width_right: f
     ncols = 2 if zoom is not None else 1
     fig, axes = plt.subplots(1, ncols, figsize=(6.5 * ncols, 5.0), squeeze=False)
     for ax in axes[0]:
-        draw_road(ax, reference, width_right, width_left, obstacles)
-        for label, _res, S, _, color in runs:
-            ax.plot(S[:, 0], S[:, 1], color=color, lw=1.6, label=label)
-        ax.set_xlabel("X (m)")
-        ax.set_ylabel("Y (m)")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
+        _draw_paths(ax, runs, reference, width_right, width_left, obstacles, adjustable="datalim")
     axes[0][0].set_title(title)
     axes[0][0].legend(loc="best", fontsize=8)
     if zoom is not None:
@@ -380,14 +386,7 @@ def overview(results: Any, title: str | None = None):
     fig = plt.figure(figsize=(11.0, 8.5))
     grid = fig.add_gridspec(3, 2, height_ratios=(1.5, 1.0, 1.0))
     ax = fig.add_subplot(grid[0, :])
-    reference, width_right, width_left = _road_of(first)
-    draw_road(ax, reference, width_right, width_left, first.get("obstacles", []))
-    for label, _res, S, _, color in runs:
-        ax.plot(S[:, 0], S[:, 1], color=color, lw=1.6, label=label)
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
-    ax.set_aspect("equal", adjustable="box")
-    ax.grid(alpha=0.3)
+    _draw_paths(ax, runs, *_road_of(first), first.get("obstacles", []), adjustable="box")
     ax.legend(fontsize=8, loc="best")
     ax.set_title(title if title is not None else f"{first.get('scenario', '')}: path over the road band")
     _draw_input(fig.add_subplot(grid[1, 0]), runs, "steering", None)

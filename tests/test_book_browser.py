@@ -11,6 +11,7 @@ skipped and says why; ``.ci/run`` installs it.
 
 from __future__ import annotations
 
+import re
 import shutil
 import time
 from pathlib import Path
@@ -73,7 +74,7 @@ def test_every_page_renders_offline_with_typeset_math(book):
     chapters = [p for p in pages if p.parent.name == "chapters"]
     assert len(chapters) == len(find_chapters()) and (html / "index.html") in pages and (html / "search.html") in pages
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    report, problems, math_total = [], [], 0
+    report, problems = [], []
     with playwright.sync_playwright() as pw:
         profile = Path(str(html.parent.parent)) / "chromium-profile"  # a fresh --user-data-dir per run
         context = pw.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM, headless=True,
@@ -104,7 +105,11 @@ def test_every_page_renders_offline_with_typeset_math(book):
                 if seen["math"] and not seen["mathjax"]:
                     problems.append(f"{name}: math on the page but no MathJax")
                 if path.parent.name == "chapters":
-                    math_total += seen["containers"]
+                    source = (ROOT / "chapters" / f"{path.stem}.md").read_text(encoding="utf-8")
+                    displays = len(re.findall(r"^\$\$", source, flags=re.MULTILINE)) // 2
+                    if seen["containers"] < displays:
+                        problems.append(f"{name}: {seen['containers']} typeset formulas, the source has {displays} "
+                                        "display equations")
                     if not seen["images"]:
                         problems.append(f"{name}: a chapter without figures ({seen})")
                     first = page.locator("mjx-container").first
@@ -116,7 +121,6 @@ def test_every_page_renders_offline_with_typeset_math(book):
             context.close()
     print(f"book built in {build_seconds:.0f} s; {len(pages)} pages opened:\n  " + "\n  ".join(report))
     assert not problems, "\n".join(problems)
-    assert math_total > 100  # the chapters' formulas, every one typeset (the pages' own checks above)
 
 
 def test_the_book_has_its_parts(book):

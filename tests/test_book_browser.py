@@ -1,4 +1,4 @@
-"""The built book, read in a real browser: headless Chromium opens every page.
+"""The built book, read in a real browser: headless Chromium opens every page, and searches.
 
 The book is built with warnings as errors from the chapters' quick runs (the same runs
 ``tests/test_chapters.py`` checks; ``conftest.chapter_runs``), then every HTML page is opened
@@ -117,6 +117,14 @@ def test_every_page_renders_offline_with_typeset_math(book):
                         first.scroll_into_view_if_needed()
                     page.screenshot(path=str(SCREENSHOTS / f"{path.stem}.png"))
                 page.close()
+            page = context.new_page()  # the search works offline: a symbol finds its API entry
+            page.goto((html / "search.html").as_uri() + "?q=kinematic_reference", wait_until="load")
+            page.wait_for_selector("#search-results li a", timeout=30_000)
+            hits = page.eval_on_selector_all("#search-results li a", "links => links.map(a => a.href)")
+            report.append(f"search.html?q=kinematic_reference: {len(hits)} results")
+            if not any("api.html" in h for h in hits):
+                problems.append(f"search for kinematic_reference does not find the API reference: {hits}")
+            page.close()
         finally:
             context.close()
     print(f"book built in {build_seconds:.0f} s; {len(pages)} pages opened:\n  " + "\n  ".join(report))

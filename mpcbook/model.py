@@ -1,5 +1,7 @@
 """The dynamic bicycle model of eq. (3) and its integrators.
 
+Equation numbers are those of the compiled paper (docs/paper-notes.md).
+
 One definition, :func:`dynamics`, serves the plant (NumPy), the NMPC (CasADi
 symbols) and the chapters. As in the paper (docs/paper-notes.md, yaw-equation), the yaw equation (3f)
 has no ``cos(delta)`` on the front tyre force, a simplification of Rajamani's model;

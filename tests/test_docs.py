@@ -15,9 +15,7 @@ PAPER_NOTE_LABELS = ["exact-embedding", "bc-shape", "schedule-contains-input", "
                      "euler-low-speed", "one-over-vx", "tyre-limits", "standstill", "sparse-condensed"]
 #: Files whose references to documents outside the repository are being rewritten elsewhere (the LPVMPC
 #: restructuring); each leaves this set when its rewrite lands.
-PENDING_ELSEWHERE = {"mpcbook/controllers", "mpcbook/lpv.py", "mpcbook/lpv_variants.py", "mpcbook/params.py",
-                     "mpcbook/scenario.py", "mpcbook/bench.py", "mpcbook/comparison.py", "mpcbook/report.py",
-                     "chapters/05_lpvmpc.md"}
+PENDING_ELSEWHERE: set[str] = set()
 
 
 def _texts():

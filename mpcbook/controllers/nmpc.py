@@ -15,15 +15,15 @@ Problem 1, at sample ``k``, with the window ``z_ref_{0..N|k}`` of the reference:
   ``"zoh"`` it is replaced by RK4 over the sample with the input held, in
   :func:`prediction_substeps` sub-steps chosen from ``vx_min``, the lowest speed the
   prediction may reach, so the integrator is stable at every admissible speed (one
-  RK4 step per sample is unstable below about 7.7 m/s at ``ts = 0.05 s``, NOTES.md
-  item 11).
+  RK4 step per sample is unstable below about 7.7 m/s at ``ts = 0.05 s``;
+  docs/paper-notes.md, euler-low-speed).
 * (11d) holds for ``i = 1..N`` only: ``z_{0|k}`` is the measured state, fixed by (11c),
   and no decision can change it. ``Z_{i|k}`` is the state box of Table II (``vx``,
   ``|vy|``, ``|omega|``, the heading as ``|psi|`` or ``|psi - psi_ref|`` per
   ``heading_bound``, the position box ``problem.position_bounds``), the road
   half-spaces of eq. (6) and one circle of eq. (7) per obstacle.
 * (11e) is the input box of Table II and the rate limits of Sec. IV, the first of
-  them against the input applied at the previous sample (NOTES.md item 10).
+  them against the input applied at the previous sample (docs/paper-notes.md, rate-limits).
 
 Design (decided once, documented here, tested in ``tests/test_nmpc.py``)
 ----------------------------------------------------------------------

@@ -14,13 +14,19 @@ scenario's settings; only the backend or the listed options differ):
 * ``lpvmpc-cvxpy-osqp``: the readable CVXPY problem of Problem 2 with OSQP (the default);
 * ``lpvmpc-cvxpy-clarabel``: the same with Clarabel;
 * ``lpvmpc-osqp-sparse``: the same QP assembled by hand as sparse matrices, a persistent OSQP;
-* ``lpvmpc-secant-hard``: the sparse backend with the secant embedding, path margin and the hard
-  tangent constraint (chapter 8);
-* ``nmpc-ipopt``: Problem 1 with CasADi Opti and IPOPT;
+* ``lpvmpc-condensed-daqp``: the same QP condensed (states eliminated) and solved by DAQP, its
+  numbers from one compiled function per controller;
+* ``lpvmpc-secant-hard``: the condensed backend with the secant embedding, path margin and the
+  hard tangent constraint (chapter 8);
+* ``nmpc-ipopt``: Problem 1 with CasADi Opti and IPOPT, the reference of the speed-ups;
+* ``nmpc-rti``: Problem 1 by real-time iteration (one Gauss-Newton QP per sample, DAQP);
 * ``nmpc-do-mpc``: do-mpc's NMPC on the same problem (benchmark-only extra).
 
-A horizon sweep ``N in {8, 16, 32, 64}`` runs the readable and sparse LPVMPC and the NMPC on
-the first :data:`SWEEP_STEPS` samples of ``paper-obstacle`` (the overtaking included).
+Beside the times each row carries the closed loop's figures (failures, clearance, RMS error) and
+``path_gap_m``, the largest distance between its path and the reference path's at the same sample.
+A horizon sweep ``N in {8, 16, 32, 64}`` runs the sparse and condensed LPVMPC and the NMPC on the
+first :data:`SWEEP_STEPS` samples of ``paper-obstacle`` (the overtaking included), and fits the
+growth of the median step time, ``t ~ N^e``, per path (``growth_exponent``).
 Absolute times are noisy on a shared machine; ratios of medians from one run are the
 figures to quote. Beside each whole step the table gives the solver's own median time
 (``solver_median_s``: OSQP's ``info.run_time``, which includes its ``update`` and the
@@ -38,14 +44,14 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PATHS", "REFERENCE", "run_bench", "bench_paths", "SWEEP_HORIZONS"]
+__all__ = ["PATHS", "REFERENCE", "run_bench", "bench_paths", "SWEEP_HORIZONS", "growth_exponent"]
 
 REFERENCE = "nmpc-ipopt"
 #: Paths whose missing package only removes a row (the ``bench`` extra).
 OPTIONAL_PATHS = ("nmpc-do-mpc",)
 SWEEP_HORIZONS = (8, 16, 32, 64)
 SWEEP_STEPS = 100
-SWEEP_PATHS = ("lpvmpc-cvxpy-osqp", "lpvmpc-osqp-sparse", "nmpc-ipopt")
+SWEEP_PATHS = ("lpvmpc-osqp-sparse", "lpvmpc-condensed-daqp", "nmpc-ipopt")
 #: Chapter 8's recommended variant: secant embedding, path margin, hard tangent.
 SECANT_OPTIONS = {"embedding": "secant", "path_margin": True, "obstacle_constraint": "hard"}
 
@@ -74,8 +80,10 @@ PATHS: dict[str, Callable] = {
     "lpvmpc-cvxpy-osqp": _path("lpvmpc", "osqp"),
     "lpvmpc-cvxpy-clarabel": _path("lpvmpc", "clarabel"),
     "lpvmpc-osqp-sparse": _path("lpvmpc", "osqp-sparse"),
-    "lpvmpc-secant-hard": _path("lpvmpc", "osqp-sparse", **SECANT_OPTIONS),
+    "lpvmpc-condensed-daqp": _path("lpvmpc", "daqp"),
+    "lpvmpc-secant-hard": _path("lpvmpc", "daqp", **SECANT_OPTIONS),
     REFERENCE: _path("nmpc"),
+    "nmpc-rti": _path("nmpc", "rti"),
     "nmpc-do-mpc": _dompc,
 }
 
@@ -106,6 +114,7 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
     setups: dict = {s: {p: [] for p in paths} for s in scenarios}
     solver: dict = {s: {p: [] for p in paths} for s in scenarios}
     extra: dict = {s: {} for s in scenarios}
+    paths_xy: dict = {s: {} for s in scenarios}
     missing: dict = {}
     for rep in range(repeat):
         for scen in scenarios:
@@ -135,6 +144,7 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
                 extra[scen][name] = {"failures": s["failures"], "collision": s["collision"],
                                      "min_clearance_m": s["min_clearance_m"],
                                      "rms_position_error_m": s["rms_position_error_m"]}
+                paths_xy[scen][name] = res.states[:, :2]
                 log(f"  [{rep + 1}/{repeat}] {scen:<15} {name:<22} median {1e3 * np.median(t[1:]):7.3f} ms"
                     f"  first {1e3 * t[0]:7.1f} ms  failures {s['failures']}")
     results: dict = {}
@@ -149,8 +159,17 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
             st["solver_median_s"] = float(np.median(solver[scen][name])) if solver[scen][name] else None
             st.update(extra[scen][name])
             st["steps_per_run"] = len(times[scen][name]) // repeat + 1
+            ref = paths_xy[scen].get(REFERENCE)
+            if ref is not None:
+                n_common = min(len(ref), len(paths_xy[scen][name]))
+                st["path_gap_m"] = float(np.max(np.hypot(*(paths_xy[scen][name][:n_common] - ref[:n_common]).T)))
             results[scen][name] = st
     return results, missing
+
+
+def growth_exponent(horizons: list[int], medians: list[float]) -> float:
+    """``e`` of the least-squares fit ``log t = e log N + b`` (the step time's growth with the horizon)."""
+    return float(np.polyfit(np.log(np.asarray(horizons, float)), np.log(np.asarray(medians, float)), 1)[0])
 
 
 def _ratios(results: dict) -> None:
@@ -176,7 +195,7 @@ def _table(results: dict, missing: dict) -> str:
     for name, why in missing.items():
         out.append(f"  {name:<24} missing: {why}")
     out.append("  solver: median of the solver's own time per step (OSQP's run_time: update, iterations and"
-               " polish; CVXPY's solve_time; the IPOPT call); the rest of a step is Python")
+               " polish; CVXPY's solve_time; the calls into DAQP and IPOPT); the rest of a step is Python")
     return "\n".join(out)
 
 
@@ -202,16 +221,20 @@ def run_bench(json_path: Path | None = None, repeat: int = 3, quick: bool = Fals
         for name, st in res["paper-obstacle"].items():
             sweep.setdefault(name, {})[str(N)] = st
         missing.update(miss)
+    exponents = {name: growth_exponent([int(n) for n in rows], [rows[n]["median_s"] for n in rows])
+                 for name, rows in sweep.items() if len(rows) > 1}
     doc = {"machine": machine_info(), "repeat": repeat, "reference": REFERENCE, "scenarios": results,
-           "horizon_sweep": sweep, "missing": missing, "wall_time_s": time.perf_counter() - t0}
+           "horizon_sweep": sweep, "growth_exponent": exponents, "missing": missing,
+           "wall_time_s": time.perf_counter() - t0}
     print(_table(results, missing))
     print(f"\nhorizon sweep on paper-obstacle, median ms per step / failed steps (first {SWEEP_STEPS} samples)")
     Ns = sorted({int(n) for rows in sweep.values() for n in rows})
-    print(f"  {'path':<24}" + "".join(f"{'N=' + str(n):>14}" for n in Ns))
+    print(f"  {'path':<24}" + "".join(f"{'N=' + str(n):>14}" for n in Ns) + f"{'growth':>10}")
     for name, rows in sweep.items():
         cells = [f"{1e3 * rows[str(n)]['median_s']:8.3f} /{rows[str(n)]['failures']:3d}" if str(n) in rows
                  else f"{'-':>14}" for n in Ns]
-        print(f"  {name:<24}" + "".join(f"{c:>14}" for c in cells))
+        growth = f"N^{exponents[name]:.2f}" if name in exponents else "-"
+        print(f"  {name:<24}" + "".join(f"{c:>14}" for c in cells) + f"{growth:>10}")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(doc, indent=1))

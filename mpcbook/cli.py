@@ -37,7 +37,7 @@ def _positive_int(text: str) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the command line (docs/cli.md)."""
     from .controllers import CONTROLLERS
-    from .controllers.base import LPVMPC_SOLVERS
+    from .controllers.base import LPVMPC_SOLVERS, NMPC_SOLVERS
 
     parser = _Parser(prog="mpcbook", description="NMPC and LPVMPC for obstacle avoidance "
                      "(Nezami et al.): simulate, reproduce the paper, benchmark.")
@@ -50,9 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run one scenario with one controller, write result.json")
     sim.add_argument("scenario", help="TOML file or built-in name (see `mpcbook scenarios`)")
     sim.add_argument("--controller", required=True, choices=list(CONTROLLERS))
-    sim.add_argument("--solver", choices=list(LPVMPC_SOLVERS), default=None,
-                     help="backend of the LPVMPC (default osqp: the readable CVXPY problem); the NMPC always uses "
-                          "IPOPT")
+    sim.add_argument("--solver", choices=list(dict.fromkeys(LPVMPC_SOLVERS + NMPC_SOLVERS)), default=None,
+                     help="the LPVMPC's backend (osqp, the readable CVXPY problem, by default; clarabel; osqp-sparse; "
+                          "daqp, the condensed QP) or the NMPC's method (ipopt, by default; rti, the real-time "
+                          "iteration)")
     sim.add_argument("--steps", type=_positive_int, default=None, help="number of samples")
     sim.add_argument("--out", default=None, help="output folder (default results/<scenario>-<controller>)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -135,8 +136,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.steps is not None:
         scenario = scenario.with_steps(args.steps)
-    if args.controller == "nmpc" and args.solver is not None:
-        raise UsageError("mpcbook simulate: --solver applies to the lpvmpc only (the nmpc always uses IPOPT)")
+    from .controllers.base import LPVMPC_SOLVERS, NMPC_SOLVERS
+
+    allowed = LPVMPC_SOLVERS if args.controller == "lpvmpc" else NMPC_SOLVERS
+    if args.solver is not None and args.solver not in allowed:
+        raise UsageError(f"mpcbook simulate: --solver {args.solver} is not one of the {args.controller}'s "
+                         f"({', '.join(allowed)})")
     out_dir = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{args.controller}"
     warnings = [discretization_warning(scenario)]
     if args.controller == "lpvmpc":

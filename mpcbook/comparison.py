@@ -23,7 +23,7 @@ __all__ = ["closed_loop_cost", "Variant", "VARIANTS", "RECOMMENDED", "run_varian
            "markdown_table", "COLUMNS", "solve_problem1_with_rows", "FAST_SOLVER"]
 
 #: The LPVMPC backend the comparison times (the same plan as the readable one, tested).
-FAST_SOLVER = "osqp-sparse"
+FAST_SOLVER = "daqp"
 
 
 def closed_loop_cost(result, mpc: MPCParams) -> float:

@@ -2,9 +2,10 @@
 
 Writes into the output folder:
 
-* ``<scenario>-<controller>/result.json`` for the four runs, and ``<scenario>-lpvmpc-fast`` for
-  the LPVMPC on its fast backend (:data:`FAST_SOLVER`; the same plan as the readable CVXPY
-  problem), each written as the run goes, so an interrupted run keeps what it has;
+* ``<scenario>-<run>/result.json`` for every run of :data:`RUNS`: the paper's two controllers
+  (``nmpc``: IPOPT; ``lpvmpc``: the readable CVXPY problem), the LPVMPC on its fast backends
+  (``lpvmpc-osqp-sparse``, ``lpvmpc-daqp``: the same plan, tested) and the NMPC by real-time
+  iteration (``nmpc-rti``), each written as the run goes, so an interrupted run keeps what it has;
 * the paper's figures as PNG: ``fig2_tangent_construction.png`` (the missing Fig. 2 for the
   actual scenario), ``fig3_paths_rt.png``, ``fig4_steering_rt.png``, ``fig5_acceleration_rt.png``,
   ``fig6_paths_obstacle.png`` (with a zoom on the overtaking), ``fig7_steering_obstacle.png``,
@@ -35,10 +36,15 @@ PAPER_TIMES = {
 }
 SCENARIOS = ("paper-rt", "paper-obstacle")
 CONTROLLERS = ("nmpc", "lpvmpc")
-#: The LPVMPC on its fast backend (the same QP, solved without CVXPY's per-solve work): a third run.
-FAST = "lpvmpc-fast"
-FAST_SOLVER = "osqp-sparse"
-RUNS = CONTROLLERS + (FAST,)
+#: Every run of a scenario: name -> (controller, solver). The first two are the paper's; the LPVMPC's fast
+#: backends solve the same QP (the same plan); the real-time iteration is the NMPC's one-QP-per-sample method.
+RUNS: dict[str, tuple[str, str | None]] = {
+    "nmpc": ("nmpc", None), "lpvmpc": ("lpvmpc", None), "lpvmpc-osqp-sparse": ("lpvmpc", "osqp-sparse"),
+    "lpvmpc-daqp": ("lpvmpc", "daqp"), "nmpc-rti": ("nmpc", "rti"),
+}
+#: The runs beside the paper's two, with their column titles.
+EXTRA_RUNS = {"lpvmpc-osqp-sparse": "LPVMPC, sparse OSQP", "lpvmpc-daqp": "LPVMPC, condensed DAQP",
+              "nmpc-rti": "NMPC, real-time iteration"}
 QUICK_STEPS = {"paper-rt": 40, "paper-obstacle": 90}
 
 
@@ -62,12 +68,11 @@ def machine_info() -> dict:
             "cores": os.cpu_count(), "versions": versions}
 
 
-def _make(controller_name: str, problem):
+def _make(run: str, problem):
     from .controllers import make_controller
 
-    if controller_name == FAST:
-        return make_controller("lpvmpc", problem, solver=FAST_SOLVER)
-    return make_controller(controller_name, problem)
+    controller, solver = RUNS[run]
+    return make_controller(controller, problem, solver=solver)
 
 
 def _run(scenario_name: str, controller_name: str, out: Path, quick: bool) -> dict:
@@ -165,24 +170,25 @@ def write_report(results: dict, out: Path, figures: list[str], quick: bool, wall
     for scen in SCENARIOS:
         if not all((scen, c) in results for c in CONTROLLERS):
             continue
-        fast = (scen, FAST) in results
+        extra = [r for r in EXTRA_RUNS if (scen, r) in results]
         lines += [f"## Table {table_no[scen]}: per-step solve time", "",
                   "| | NMPC (ours) | NMPC (paper) | LPVMPC (ours) | LPVMPC (paper) |"
-                  + (" LPVMPC fast path (ours) |" if fast else ""), "|---|---|---|---|---|" + ("---|" if fast else "")]
+                  + "".join(f" {EXTRA_RUNS[r]} (ours) |" for r in extra), "|---|---|---|---|---|" + "---|" * len(extra)]
         stats = {c: results[(scen, c)]["summary"]["solve_time_s"] for c in RUNS if (scen, c) in results}
         for row, key, idx in (("Average", "mean", 0), ("Maximum", "max", 1), ("Minimum", "min", 2)):
             lines.append(f"| {row} time | {_fmt_ms(stats['nmpc'][key])} | {_fmt_ms(PAPER_TIMES[scen]['nmpc'][idx])}"
                          f" | {_fmt_ms(stats['lpvmpc'][key])} | {_fmt_ms(PAPER_TIMES[scen]['lpvmpc'][idx])} |"
-                         + (f" {_fmt_ms(stats[FAST][key])} |" if fast else ""))
+                         + "".join(f" {_fmt_ms(stats[r][key])} |" for r in extra))
         lines.append(f"| Median time | {_fmt_ms(stats['nmpc']['median'])} | - | "
-                     f"{_fmt_ms(stats['lpvmpc']['median'])} | - |" + (f" {_fmt_ms(stats[FAST]['median'])} |"
-                                                                       if fast else ""))
+                     f"{_fmt_ms(stats['lpvmpc']['median'])} | - |" + "".join(f" {_fmt_ms(stats[r]['median'])} |"
+                                                                          for r in extra))
         ours = stats["nmpc"]["mean"] / stats["lpvmpc"]["mean"]
         paper = PAPER_TIMES[scen]["nmpc"][0] / PAPER_TIMES[scen]["lpvmpc"][0]
-        ours_fast = stats["nmpc"]["mean"] / stats[FAST]["mean"] if fast else None
-        ratios[scen] = (ours, paper, ours_fast)
-        lines += ["", f"Average NMPC / LPVMPC time: **{ours:.1f}x** here (readable CVXPY path)"
-                  + (f", **{ours_fast:.1f}x** on the fast path" if fast else "") + f"; {paper:.0f}x in the paper.", ""]
+        faster = {r: stats["nmpc"]["mean"] / stats[r]["mean"] for r in extra}
+        ratios[scen] = (ours, paper, faster)
+        lines += ["", f"Average NMPC (IPOPT) / LPVMPC time: **{ours:.1f}x** here (readable CVXPY problem)"
+                  + "".join(f", **{v:.1f}x** against {EXTRA_RUNS[r]}" for r, v in faster.items())
+                  + f"; {paper:.0f}x in the paper.", ""]
     lines += ["## Figures of merit (computed on the continuous plant path)", "",
               "| run | steps | failed | collision | min clearance (m) | max road violation (m) | RMS error (m) "
               "| peak abs(steer) (deg) | steer-rate sign changes | step time median / max (ms) |",
@@ -218,37 +224,30 @@ def write_report(results: dict, out: Path, figures: list[str], quick: bool, wall
 
 def _reading(results: dict, ratios: dict) -> list[str]:
     out = []
-    for scen, (ours, paper, ours_fast) in ratios.items():
+    for scen, (ours, paper, faster) in ratios.items():
         if ours >= 1.0:
             claim = f"the readable LPVMPC is {ours:.1f}x faster than the NMPC on average"
         else:
             claim = f"the NMPC is {1 / ours:.1f}x faster than the readable LPVMPC on average"
-        if ours_fast is not None:
-            claim += f", the LPVMPC's fast path {ours_fast:.1f}x faster than the NMPC"
+        claim += "".join(f", {EXTRA_RUNS[r]} {v:.1f}x faster than the NMPC" for r, v in faster.items())
         out.append(f"- {scen}: {claim}, against {paper:.0f}x in the paper.")
     if ratios:
-        out.append("- Why the paper's ratio does not hold here: both of our controllers skip YALMIP's "
-                   "per-call model building: the NMPC is a "
-                   "CasADi NLP built once and warm-started (the paper's NMPC times, up to seconds per step, are "
-                   "mostly YALMIP and a cold IPOPT), the LPVMPC a CVXPY problem canonicalised once; so the "
-                   "ratio shrinks.")
-        pairs = [(s, np.mean(results[(s, "lpvmpc")]["solve_time_s"]) - np.mean(results[(s, FAST)]["solve_time_s"]),
-                  np.mean(results[(s, "nmpc")]["solve_time_s"])) for s in ratios if (s, FAST) in results]
-        if pairs:
-            overhead = ", ".join(f"{1e3 * d:.1f} ms of {1e3 * n:.1f} ms ({s})" for s, d, n in pairs)
-            out.append("- The readable LPVMPC pays CVXPY's per-solve Python work on every step (readable minus fast "
-                       f"path, against the NMPC's whole step: {overhead}); the fast path hands the same QP, "
-                       f"assembled by hand ({FAST_SOLVER}), to the solver directly.")
+        out.append("- Why the readable ratio is far below the paper's: both of our controllers skip YALMIP's "
+                   "per-call model building: the NMPC is a CasADi NLP built once and warm-started (the paper's NMPC "
+                   "times, up to seconds per step, are mostly YALMIP and a cold IPOPT), the LPVMPC a CVXPY problem "
+                   "canonicalised once; so the ratio shrinks. The readable LPVMPC still pays CVXPY's per-solve "
+                   "Python work on every step; the fast backends solve the same QP without it.")
         split = []
         for s in ratios:
-            run = results.get((s, FAST))
-            own = [t for t in (run or {}).get("solver_own_time_s", [])[1:] if t is not None]
-            if own:
-                step, solver = np.median(run["solve_time_s"][1:]), np.median(own)
-                split.append(f"{1e3 * step:.2f} ms per step, of which OSQP's own time (its update, iterations and "
-                             f"polish) {1e3 * solver:.2f} ms and Python {1e3 * (step - solver):.2f} ms ({s}, medians)")
+            for r in EXTRA_RUNS:
+                run = results.get((s, r))
+                own = [t for t in (run or {}).get("solver_own_time_s", [])[1:] if t is not None]
+                if own:
+                    step, solver = np.median(run["solve_time_s"][1:]), np.median(own)
+                    split.append(f"{EXTRA_RUNS[r]}: {1e3 * step:.3f} ms per step, of which the solver's own time "
+                                 f"{1e3 * solver:.3f} ms and Python {1e3 * (step - solver):.3f} ms ({s}, medians)")
         if split:
-            out.append("- Where the fast path's time goes: " + "; ".join(split) + ".")
+            out.append("- Where a fast step's time goes: " + "; ".join(split) + ".")
     for scen in SCENARIOS:
         for c in RUNS:
             if (scen, c) not in results:

@@ -246,6 +246,10 @@ class Algorithm1:
         exponential stays in NumPy).
     fused : object, optional
         A backend's form of the QP to compute in the same function (:class:`.kernel.StageKernel`).
+    obstacle_rows : {"tangent", "linearized"}
+        The rows of an active obstacle: the tangent half-space of eq. (8) (the LPVMPC), or the circle
+        of eq. (7) linearised at the scheduled position (the real-time iteration of Problem 1,
+        :mod:`.rti`; module notes).
 
     Attributes
     ----------
@@ -257,9 +261,13 @@ class Algorithm1:
         The schedule of the last solved QP (the relaxation's ``p^used``).
     """
 
-    def __init__(self, problem: ControlProblem, compiled: bool | None = None, fused=None) -> None:
+    def __init__(self, problem: ControlProblem, compiled: bool | None = None, fused=None,
+                 obstacle_rows: str = "tangent") -> None:
         self.problem = problem
         mpc = problem.mpc
+        if obstacle_rows not in ("tangent", "linearized"):
+            raise ValueError(f"obstacle_rows: must be 'tangent' or 'linearized', got {obstacle_rows!r}")
+        self.obstacle_rows = obstacle_rows
         self.layout = QPLayout.from_problem(problem)
         self.margin = float(mpc.safety_margin)
         self.sides = tuple(free_side(ob, problem.reference, problem.width_right, problem.width_left, self.margin)
@@ -366,6 +374,13 @@ class Algorithm1:
         step_length = xp.concat([vx[1:], vx[-1:]]) * ts  # one sample of travel at the scheduled speed
         steps = np.arange(1, N + 1) * ts
         X_ref, Y_ref, psi_ref = z_ref[1:, 0], z_ref[1:, 1], z_ref[1:, 4]
+        # how far the continuous path leaves the predicted chord within a sample, steps 1..N (path margin)
+        f = rhs(zbar, ubar, problem.vehicle)  # eq. (3), steps 0..N-1
+        lateral = f[3] + zbar[5] * zbar[2]
+        factor = 0.5 if mpc.discretization == "euler" else 0.125
+        dev = factor * ts**2 * xp.sqrt(ubar[1] ** 2 + lateral**2)  # interval i -> i+1
+        per_step = xp.maximum(dev, xp.concat([dev[1:], 0.0 * dev[-1:]]))  # step i: intervals i-1 and i
+        deviation = per_step if mpc.sampling_margin else 0.0 * per_step
         obstacles = []
         for j in range(len(problem.obstacles)):
             x_o, y_o, vx_o, vy_o, radius, side, blocked, t_x, t_y = (scene[6 + _OBSTACLE * j + i]
@@ -377,7 +392,11 @@ class Algorithm1:
             near = xp.sqrt((plan_states[1:, 0] - cx) ** 2 + (plan_states[1:, 1] - cy) ** 2)
             on = xp.logical_or(on, xp.logical_and(has_plan, near <= radius + margin + mpc.activation_band
                                                   + step_length))  # rule 2
-            a_j, b_j, c_j = tangent_rows(cx, cy, radius + margin, X_ref, Y_ref, psi_ref, side)
+            if self.obstacle_rows == "tangent":
+                a_j, b_j, c_j = tangent_rows(cx, cy, radius + margin, X_ref, Y_ref, psi_ref, side)
+            else:  # eq. (7) linearised at the scheduled position: |p - c| >= R is cut by its tangent plane
+                a_j, b_j, c_j = _linearized_circle(plan_states[1:, 0] - cx, plan_states[1:, 1] - cy, cx, cy,
+                                                   disc + deviation, step_length, mpc.sampling_margin, xp)
             # a blocked road: the rear tangent t . (p - centre) <= -(r + margin) on every step once any fires
             any_on = xp.logical_or(xp.any(on), 0.0 * margin > 1.0)
             active = xp.where(blocked, any_on, on)
@@ -386,14 +405,9 @@ class Algorithm1:
             c_j = xp.where(blocked, -(t_x * cx + t_y * cy) + radius + margin, c_j)
             obstacles.append((xp.where(active, a_j, 0.0), xp.where(active, b_j, 0.0), xp.where(active, c_j, -1.0),
                               active))
-        # the path margin: rows moved out by the in-sample deviation of the path (Algorithm1.data)
-        if mpc.path_margin and obstacles:
-            zc = list(zbar)
-            f = rhs(zc, ubar, problem.vehicle)  # eq. (3), steps 0..N-1
-            lateral = f[3] + zbar[5] * zbar[2]
-            factor = 0.5 if mpc.discretization == "euler" else 0.125
-            dev = factor * ts**2 * xp.sqrt(ubar[1] ** 2 + lateral**2)  # interval i -> i+1
-            per_step = xp.maximum(dev, xp.concat([dev[1:], 0.0 * dev[-1:]]))  # step i: intervals i-1 and i
+        # the path margin: rows moved out by the in-sample deviation of the path (Algorithm1.data);
+        # linearised circles carry that deviation in their radius already
+        if mpc.path_margin and obstacles and self.obstacle_rows == "tangent":
             z1 = self._first_position(A, B, c, z, ubar, discrete)
             moved = []
             for a_j, b_j, c_j, active in obstacles:
@@ -551,6 +565,24 @@ class Algorithm1:
         self.accept(states, inputs)
         self.failures_in_a_row = failures
         return u, states, inputs
+
+
+def _linearized_circle(dx: Any, dy: Any, cx: Any, cy: Any, radius: Any, step_length: Any, chords: bool,
+                       xp: Any) -> tuple[Any, Any, Any]:
+    """Eq. (7), ``|p - c| >= R``, linearised at the scheduled position ``c + (dx, dy)``: a row ``a X + b Y >= c``.
+
+    ``|p - c|^2 >= R^2`` is convex in ``p``, so its linearisation at ``p_bar`` is a cut that keeps
+    every point it admits outside the disc: ``n . (p - c) >= (|d|^2 + R^2) / (2 |d|)`` with
+    ``d = p_bar - c`` and ``n = d / |d|``, which at ``|d| = R`` is the tangent at ``p_bar``. With the
+    sampling margin the radius is enlarged as the NMPC's chords ask, ``R' = sqrt(R^2 + L^2 / 4)``
+    with ``L`` one sample of travel (:func:`chord_margin`), ``R`` already carrying the in-sample
+    deviation of the path; both taken at the schedule, the real-time iteration's linearisation point.
+    """
+    norm = xp.sqrt(dx**2 + dy**2)
+    norm = xp.maximum(norm, 1e-6)  # a schedule on the centre: any normal (the policy pushes it out first)
+    R2 = radius**2 + (0.25 * step_length**2 if chords else 0.0 * step_length)
+    a, b = dx / norm, dy / norm
+    return a, b, a * cx + b * cy + 0.5 * (norm + R2 / norm)
 
 
 def _at(value: Any, i: int) -> Any:

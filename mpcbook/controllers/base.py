@@ -18,7 +18,7 @@ from ..constraints import Obstacle
 from ..params import MPCParams, VehicleParams
 from ..reference import horizon_window
 
-__all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "admissible_input",
+__all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "NMPC_SOLVERS", "admissible_input",
            "fallback_input"]
 
 #: Per-step statuses written to ``result.json`` (docs/reference.md).
@@ -29,6 +29,8 @@ SOLVED = ("optimal", "optimal_inaccurate")
 #: problem with OSQP (default) or Clarabel, the hand-assembled sparse QP on a persistent OSQP, and the
 #: condensed QP on DAQP.
 LPVMPC_SOLVERS = ("osqp", "clarabel", "osqp-sparse", "daqp")
+#: The NMPC's solvers: IPOPT to convergence, or the real-time iteration (one QP per sample, DAQP).
+NMPC_SOLVERS = ("ipopt", "rti")
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,8 @@ def make_controller(name: str, problem: ControlProblem, solver: str | None = Non
 
             return RTI(problem)
         if solver not in (None, "ipopt"):
-            raise ValueError(f"solver: must be one of {', '.join(map(repr, NMPC_SOLVERS))} for the nmpc, got {solver!r}")
+            choices = ", ".join(map(repr, NMPC_SOLVERS))
+            raise ValueError(f"solver: must be one of {choices} for the nmpc, got {solver!r}")
         from .nmpc import NMPC
 
         return NMPC(problem)

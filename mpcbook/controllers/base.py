@@ -18,8 +18,8 @@ from ..constraints import Obstacle
 from ..params import MPCParams, VehicleParams
 from ..reference import horizon_window
 
-__all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "NMPC_SOLVERS", "admissible_input",
-           "fallback_input"]
+__all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "NMPC_SOLVERS",
+           "admissible_input", "fallback_input"]
 
 #: Per-step statuses written to ``result.json`` (docs/reference.md).
 STATUSES = ("optimal", "optimal_inaccurate", "infeasible", "solver_error", "fallback")

@@ -23,6 +23,13 @@ distance, long before the horizon reaches the obstacle.
 With ``brake_for_blockage = false`` the paper's behaviour is kept: the blockage is seen too
 late, the steps become infeasible, the controllers' fallbacks brake, and
 ``result.json`` records the collision honestly.
+
+**A moving obstacle** blocks the road when it leaves no gap where the car meets it
+(:func:`mpcbook.constraints.meeting_point`: the reference row closest to the obstacle's centre
+at that row's time). The stopping point is then placed before the **closest** point along the
+road that its centre reaches while the reference runs (for a car driving away, where it starts;
+for an oncoming one, usually behind the start: nothing can be planned, and the run reports
+what happens). The stopped car is therefore never in the way of a blocker that drives away.
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import Obstacle, side_gaps
+from .constraints import Obstacle, meeting_point, side_gaps
 
 __all__ = ["Blockage", "find_blockages", "retime_to_stop", "plan_stop"]
 
@@ -48,34 +55,53 @@ class Blockage:
         Reference point nearest to its centre.
     arc_length : float
         Arc length along the reference polyline of the centre's projection on the road
-        direction at that point, m.
+        direction at that point, m (for a moving obstacle, of its centre when the car meets it).
     gaps : tuple of float
         Free width ``(left, right)`` beside the (enlarged) disc, m; both negative.
+    closest_arc_length : float
+        The smallest arc length the centre reaches while the reference runs, m (``arc_length``
+        for a static obstacle); the stopping point lies before it.
     """
 
     obstacle: Obstacle
     index: int
     arc_length: float
     gaps: tuple[float, float]
+    closest_arc_length: float
 
 
 def _arc_length(xy: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
 
 
+def _along_road(points: np.ndarray, reference: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest reference row of each point and the arc length of its projection on that row's direction, m."""
+    d = np.hypot(reference[None, :, 0] - points[:, None, 0], reference[None, :, 1] - points[:, None, 1])
+    i = np.argmin(d, axis=1)
+    t = np.column_stack([np.cos(reference[i, 4]), np.sin(reference[i, 4])])
+    return i, s[i] + np.einsum("ij,ij->i", t, points - reference[i, :2])
+
+
 def find_blockages(reference: np.ndarray, obstacles, width_right: float, width_left: float,
-                   margin: float = 0.0) -> list[Blockage]:
-    """Obstacles whose enlarged disc leaves no free gap on either side, ordered along the road."""
+                   margin: float = 0.0, ts: float | None = None) -> list[Blockage]:
+    """Obstacles whose enlarged disc leaves no free gap on either side, ordered along the road.
+
+    ``ts`` (s), the sample time of the reference rows, is required when an obstacle moves (the
+    gaps are those where the car meets it, module notes).
+    """
     s = _arc_length(reference[:, :2])
     out = []
     for ob in obstacles:
-        left, right = side_gaps(ob, reference, width_right, width_left, margin)
+        left, right = side_gaps(ob, reference, width_right, width_left, margin, ts)
         if left < 0 and right < 0:
-            i = int(np.argmin(np.hypot(reference[:, 0] - ob.x, reference[:, 1] - ob.y)))
+            i, c = meeting_point(ob, reference, ts)
             t = np.array([np.cos(reference[i, 4]), np.sin(reference[i, 4])])
-            along = float(s[i] + t @ (ob.center - reference[i, :2]))
-            out.append(Blockage(ob, i, along, (left, right)))
-    return sorted(out, key=lambda b: b.arc_length)
+            along = float(s[i] + t @ (c - reference[i, :2]))
+            closest = along
+            if ob.moving:
+                closest = float(np.min(_along_road(ob.center_at(np.arange(len(reference)) * ts), reference, s)[1]))
+            out.append(Blockage(ob, i, along, (left, right), closest))
+    return sorted(out, key=lambda b: b.closest_arc_length)
 
 
 def retime_to_stop(x: np.ndarray, y: np.ndarray, ts: float, s_stop: float, v_stop: float,
@@ -119,11 +145,11 @@ def retime_to_stop(x: np.ndarray, y: np.ndarray, ts: float, s_stop: float, v_sto
 def plan_stop(x: np.ndarray, y: np.ndarray, reference: np.ndarray, obstacles, width_right: float,
               width_left: float, mpc, stop_gap: float = 1.5) -> tuple[np.ndarray, np.ndarray, Blockage | None]:
     """The re-timed road points for the first blockage (unchanged points and ``None`` if there is none)."""
-    blocks = find_blockages(reference, obstacles, width_right, width_left, mpc.safety_margin)
+    blocks = find_blockages(reference, obstacles, width_right, width_left, mpc.safety_margin, ts=mpc.ts)
     if not blocks:
         return x, y, None
     b = blocks[0]
-    s_stop = b.arc_length - (b.obstacle.radius + mpc.safety_margin) - stop_gap
+    s_stop = b.closest_arc_length - (b.obstacle.radius + mpc.safety_margin) - stop_gap
     if s_stop <= 0.0:
         return x, y, b  # blocked at the start: nothing to plan, the run reports what happens
     nx, ny = retime_to_stop(x, y, mpc.ts, s_stop, mpc.vx_min, 0.5 * abs(mpc.a_min))

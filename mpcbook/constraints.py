@@ -38,6 +38,22 @@ intersection point". Our reading (:func:`tangent_halfspace`), drawn in chapter 3
    gives the half-space for a step whose reference point is not inside the disc but
    which a controller activates anyway (for example because the predicted car, which
    lags or leads its reference, comes close).
+
+Moving obstacles
+----------------
+An obstacle may move at a constant world-frame velocity ``(vx, vy)`` from ``t = 0``: its
+centre at time ``t`` is ``(x + vx t, y + vy t)`` (:meth:`Obstacle.center_at`). A controller
+predicting it over the horizon that starts at sample ``k`` uses the centres at
+``t = (k + i) ts``, ``i = 0..N`` (:meth:`Obstacle.centers_over_horizon`), and the rows of
+:func:`tangent_halfspaces` take one centre per step.
+
+**Where the car meets it.** The reference is timed: row ``k`` is where the car should be at
+``t = k ts``. The car therefore meets the obstacle at the row ``k*`` that minimises
+``|r_k - c(k ts)|`` (:func:`meeting_point`), and the free side and the gaps beside the disc
+(:func:`side_gaps`, :func:`free_side`, and the blocked-road test of :mod:`mpcbook.blockage`)
+are those at ``r_{k*}`` against the centre ``c(k* ts)``. For a static obstacle ``k*`` is the
+reference point nearest to its centre, the rule above. For a car that drives away faster
+than the reference, ``k* = 0``: the closest the reference ever comes is at the start.
 """
 
 from __future__ import annotations
@@ -50,6 +66,7 @@ import numpy as np
 
 __all__ = [
     "Obstacle",
+    "meeting_point",
     "lateral_error",
     "road_halfspaces",
     "in_road_band",
@@ -64,28 +81,72 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A circular obstacle (Sec. II-B, eq. 7).
+    """A circular obstacle (Sec. II-B, eq. 7), static or moving at a constant velocity.
 
     Attributes
     ----------
     x, y : float
-        Centre ``(X_obs, Y_obs)``, m.
+        Centre ``(X_obs, Y_obs)`` at ``t = 0``, m.
     radius : float
         Radius ``r``, m (> 0).
+    vx, vy : float
+        Velocity of the centre in the world frame, m/s (0: static, the paper's case).
     """
 
     x: float
     y: float
     radius: float
+    vx: float = 0.0
+    vy: float = 0.0
 
     @property
     def center(self) -> np.ndarray:
-        """Centre as an array ``[X_obs, Y_obs]``, m."""
+        """Centre at ``t = 0`` as an array ``[X_obs, Y_obs]``, m."""
         return np.array([self.x, self.y])
 
+    @property
+    def moving(self) -> bool:
+        """Whether the velocity is not zero."""
+        return self.vx != 0.0 or self.vy != 0.0
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """``[vx, vy]``, m/s."""
+        return np.array([self.vx, self.vy])
+
+    def center_at(self, t: float | np.ndarray) -> np.ndarray:
+        """Centre at time ``t`` (s): ``(x + vx t, y + vy t)``, m.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (2,) for a scalar ``t``, (n, 2) for an array of n times.
+        """
+        t = np.asarray(t, dtype=float)
+        return np.stack([self.x + self.vx * t, self.y + self.vy * t], axis=-1)
+
+    def centers_over_horizon(self, k: int, horizon: int, ts: float) -> np.ndarray:
+        """Centres at the predicted steps of the horizon that starts at sample ``k``, m.
+
+        Row ``i`` is the centre at ``t = (k + i) ts``, ``i = 0..N`` (``N = horizon``), i.e. where
+        the obstacle is when the predicted state ``z_{i|k}`` is.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N + 1, 2)
+        """
+        return self.center_at((k + np.arange(horizon + 1)) * ts)
+
     def to_dict(self) -> dict:
-        """Plain-JSON form ``{"x", "y", "radius"}``."""
-        return {"x": float(self.x), "y": float(self.y), "radius": float(self.radius)}
+        """Plain-JSON form ``{"x", "y", "radius", "vx", "vy"}``."""
+        return {"x": float(self.x), "y": float(self.y), "radius": float(self.radius),
+                "vx": float(self.vx), "vy": float(self.vy)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Obstacle:
+        """The inverse of :meth:`to_dict` (``vx``, ``vy`` default to 0, as in older ``result.json``)."""
+        return cls(float(d["x"]), float(d["y"]), float(d["radius"]), float(d.get("vx", 0.0)),
+                   float(d.get("vy", 0.0)))
 
 
 def lateral_error(X: Any, Y: Any, X_ref: Any, Y_ref: Any, psi_ref: Any) -> Any:
@@ -140,39 +201,74 @@ def in_road_band(X: np.ndarray, Y: np.ndarray, X_ref: np.ndarray, Y_ref: np.ndar
     return (e >= -width_right) & (e <= width_left)
 
 
-def obstacle_clearance(X: Any, Y: Any, obstacle: Obstacle, margin: float = 0.0) -> Any:
+def obstacle_clearance(X: Any, Y: Any, obstacle: Obstacle, margin: float = 0.0,
+                       t: float | np.ndarray | None = None) -> Any:
     """Distance from the CoG to the obstacle's centre minus its radius (and margin), m.
 
-    Eq. (7) holds when this is ``>= 0``.
+    Eq. (7) holds when this is ``>= 0``. For a moving obstacle ``t`` (s, a scalar or one time
+    per point) gives the centre :meth:`Obstacle.center_at`; it is required then.
     """
-    return np.hypot(np.asarray(X) - obstacle.x, np.asarray(Y) - obstacle.y) - (
-        obstacle.radius + margin
-    )
+    if not obstacle.moving:
+        return np.hypot(np.asarray(X) - obstacle.x, np.asarray(Y) - obstacle.y) - (obstacle.radius + margin)
+    if t is None:
+        raise ValueError("obstacle_clearance: a moving obstacle needs the time t of each point")
+    c = obstacle.center_at(t)
+    return np.hypot(np.asarray(X) - c[..., 0], np.asarray(Y) - c[..., 1]) - (obstacle.radius + margin)
 
 
 def _nearest_reference(reference: np.ndarray, point: np.ndarray) -> int:
     return int(np.argmin(np.hypot(reference[:, 0] - point[0], reference[:, 1] - point[1])))
 
 
+def meeting_point(obstacle: Obstacle, reference: np.ndarray, ts: float | None = None) -> tuple[int, np.ndarray]:
+    """Where the car meets the obstacle: the reference row ``k*`` and the centre then (module notes).
+
+    Parameters
+    ----------
+    obstacle : Obstacle
+        Static or moving.
+    reference : numpy.ndarray, shape (n, 6)
+        The timed reference: row ``k`` is where the car should be at ``t = k ts``.
+    ts : float, optional
+        Sample time of the reference rows, s. Required when the obstacle moves.
+
+    Returns
+    -------
+    index : int
+        ``k* = argmin_k |r_k - c(k ts)|`` (the reference point nearest to the centre when static).
+    center : numpy.ndarray, shape (2,)
+        ``c(k* ts)``, m.
+    """
+    if not obstacle.moving:
+        return _nearest_reference(reference, obstacle.center), obstacle.center
+    if ts is None or not ts > 0:
+        raise ValueError(f"a moving obstacle (vx = {obstacle.vx:g}, vy = {obstacle.vy:g} m/s) needs the "
+                         f"reference's sample time ts > 0 to find where the car meets it, got ts = {ts!r}")
+    centers = obstacle.center_at(np.arange(len(reference)) * ts)
+    k = int(np.argmin(np.hypot(reference[:, 0] - centers[:, 0], reference[:, 1] - centers[:, 1])))
+    return k, centers[k]
+
+
 def side_gaps(obstacle: Obstacle, reference: np.ndarray, width_right: float,
-              width_left: float, margin: float = 0.0) -> tuple[float, float]:
+              width_left: float, margin: float = 0.0, ts: float | None = None) -> tuple[float, float]:
     """Free width between the (enlarged) disc and each road edge, m: ``(left, right)``.
 
-    Measured along the normal of the reference point nearest to the obstacle centre. A
-    negative gap means the disc reaches past that edge. Both negative: the road is
-    blocked.
+    Measured along the normal of the reference point where the car meets the obstacle
+    (:func:`meeting_point`; for a static obstacle the point nearest to its centre), against
+    the centre at that time. A negative gap means the disc reaches past that edge. Both
+    negative: the road is blocked. ``ts`` (s) is required when the obstacle moves.
     """
-    i = _nearest_reference(reference, obstacle.center)
-    e_c = float(lateral_error(obstacle.x, obstacle.y, reference[i, 0], reference[i, 1],
-                              reference[i, 4]))
+    i, c = meeting_point(obstacle, reference, ts)
+    e_c = float(lateral_error(c[0], c[1], reference[i, 0], reference[i, 1], reference[i, 4]))
     r = obstacle.radius + margin
     return width_left - (e_c + r), width_right - (r - e_c)
 
 
 def free_side(obstacle: Obstacle, reference: np.ndarray, width_right: float,
-              width_left: float, margin: float = 0.0) -> int:
-    """The side on which to pass: ``+1`` left, ``-1`` right (the wider free gap; ties: left)."""
-    left, right = side_gaps(obstacle, reference, width_right, width_left, margin)
+              width_left: float, margin: float = 0.0, ts: float | None = None) -> int:
+    """The side on which to pass: ``+1`` left, ``-1`` right (the wider free gap where the car meets it;
+    ties: left). ``ts`` (s) is required when the obstacle moves (:func:`side_gaps`)."""
+    left, right = side_gaps(obstacle, reference, width_right, width_left, margin, ts)
     return 1 if left >= right else -1
 
 
@@ -228,7 +324,8 @@ def tangent_halfspace(obstacle: Obstacle, X_ref: float, Y_ref: float, psi_ref: f
 
 def tangent_halfspaces(obstacle: Obstacle, X_ref: np.ndarray, Y_ref: np.ndarray, psi_ref: np.ndarray,
                        side: int, margin: np.ndarray | float = 0.0,
-                       max_tilt: float = math.radians(60.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       max_tilt: float = math.radians(60.0),
+                       centers: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`tangent_halfspace` for a whole horizon at once (eq. 8, one row per step).
 
     The same construction written on arrays, so a sample of the LPVMPC costs a few vector
@@ -246,6 +343,9 @@ def tangent_halfspaces(obstacle: Obstacle, X_ref: np.ndarray, Y_ref: np.ndarray,
         Added to the radius, m (per step when an array).
     max_tilt : float
         Largest angle between the half-space normal and the road normal, rad.
+    centers : numpy.ndarray, shape (n, 2), optional
+        The obstacle's centre at each step, m (a moving obstacle's predicted positions,
+        :meth:`Obstacle.centers_over_horizon`); default: ``(obstacle.x, obstacle.y)`` for every step.
 
     Returns
     -------
@@ -254,12 +354,13 @@ def tangent_halfspaces(obstacle: Obstacle, X_ref: np.ndarray, Y_ref: np.ndarray,
     """
     if side not in (1, -1):
         raise ValueError("side must be +1 (left) or -1 (right)")
+    cx, cy = (obstacle.x, obstacle.y) if centers is None else (centers[:, 0], centers[:, 1])
     r = obstacle.radius + np.asarray(margin, dtype=float)
     cos_t, sin_t = np.cos(psi_ref), np.sin(psi_ref)  # road direction t
-    s = cos_t * (X_ref - obstacle.x) + sin_t * (Y_ref - obstacle.y)  # along-road offset from the centre
+    s = cos_t * (X_ref - cx) + sin_t * (Y_ref - cy)  # along-road offset from the centre
     limit = math.sin(max_tilt)
     sin_phi = np.clip(s / r, -limit, limit)
     cos_phi = np.sqrt(1.0 - sin_phi**2)
     a = -side * cos_phi * sin_t + sin_phi * cos_t  # nu = cos(phi) n + sin(phi) t
     b = side * cos_phi * cos_t + sin_phi * sin_t
-    return a, b, a * obstacle.x + b * obstacle.y + r
+    return a, b, a * cx + b * cy + r

@@ -4,8 +4,11 @@ Everything here is computed from the raw ``states`` and ``inputs`` alone, so tha
 outside check can re-derive it:
 
 * the plant path **between** samples is re-integrated from each ``states[k]`` under the
-  held ``inputs[k]`` (:func:`dense_path`), and the clearance is the distance from the
-  obstacle centre to that path, taken segment by segment, minus the radius;
+  held ``inputs[k]`` (:func:`dense_path`, its times :func:`dense_times`), and the clearance
+  is the distance from the obstacle centre to that path, taken segment by segment, minus
+  the radius. A moving obstacle's centre moves linearly between two dense points as the car
+  does, so its clearance is the distance from the origin to the path *relative* to the
+  moving centre, ``p(t) - c(t)``, again segment by segment;
 * the road violation is how far the lateral error of eq. (4) of each sample, measured
   against the reference row of the same sample, leaves ``[-R_1, R_2]``; the summary
   also reports the same on the dense path against the nearest point of the
@@ -24,7 +27,7 @@ from .constraints import Obstacle, lateral_error
 from .model import plant_substeps, rk4_step
 from .params import VehicleParams
 
-__all__ = ["dense_path", "path_clearance", "road_violation", "polyline_violation",
+__all__ = ["dense_path", "dense_times", "path_clearance", "road_violation", "polyline_violation",
            "rms_position_error", "solve_time_stats", "steering_quality", "summarize"]
 
 OK_STATUSES = ("optimal", "optimal_inaccurate")
@@ -40,6 +43,15 @@ def _rk4_dense(n_sub: int, params: VehicleParams) -> ca.Function:
     for _ in range(n_sub):
         out.append(step(out[-1], u, ts))
     return ca.Function("dense", [z, u, ts], [ca.horzcat(*out)])
+
+
+def _substeps(states: np.ndarray, n_inputs: int, ts: float, p: VehicleParams, points: int) -> list[int]:
+    """Sub-intervals of each sample of the dense path: a power of two, at least ``points``, at most 1024."""
+    out = []
+    for k in range(n_inputs):
+        n = max(points, plant_substeps(float(states[k, 2]), ts, p))
+        out.append(min(1 << (n - 1).bit_length(), 1024))
+    return out
 
 
 def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
@@ -60,18 +72,28 @@ def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
     Returns
     -------
     numpy.ndarray, shape (M, 6)
-        The dense path, samples included.
+        The dense path, samples included; its times are :func:`dense_times`.
     """
     p = params or VehicleParams()
     rows = []
-    for k in range(len(inputs)):
-        n = max(points, plant_substeps(float(states[k, 2]), ts, p))
-        n = 1 << (n - 1).bit_length()
-        n = min(n, 1024)
+    for k, n in enumerate(_substeps(states, len(inputs), ts, p, points)):
         seg = np.asarray(_rk4_dense(n, p)(states[k], inputs[k], ts)).T
         rows.append(seg[:-1])
     rows.append(states[-1:])
     return np.vstack(rows)
+
+
+def dense_times(states: np.ndarray, inputs: np.ndarray, ts: float,
+                params: VehicleParams | None = None, points: int = 32) -> np.ndarray:
+    """Times of the rows of :func:`dense_path` (same arguments), s: ``k ts + j ts / n_k``, then ``K ts``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (M,)
+    """
+    p = params or VehicleParams()
+    parts = [k * ts + ts * np.arange(n) / n for k, n in enumerate(_substeps(states, len(inputs), ts, p, points))]
+    return np.concatenate([*parts, [len(inputs) * ts]])
 
 
 def _segment_distance(P: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -84,11 +106,29 @@ def _segment_distance(P: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.hypot(*(proj - c).T)
 
 
-def path_clearance(path_xy: np.ndarray, obstacles: tuple[Obstacle, ...] | list[Obstacle]) -> list[float]:
-    """Smallest distance from each obstacle's centre to the path minus its radius, m."""
-    if len(path_xy) == 1:
-        return [float(np.hypot(*(path_xy[0] - o.center)) - o.radius) for o in obstacles]
-    return [float(_segment_distance(path_xy, o.center).min() - o.radius) for o in obstacles]
+def path_clearance(path_xy: np.ndarray, obstacles: tuple[Obstacle, ...] | list[Obstacle],
+                   times: np.ndarray | None = None) -> list[float]:
+    """Smallest distance from each obstacle's centre to the path minus its radius, m.
+
+    Parameters
+    ----------
+    path_xy : numpy.ndarray, shape (M, 2)
+        Positions, m (a dense path: the segments between them are taken as straight).
+    obstacles : sequence of Obstacle
+    times : numpy.ndarray, shape (M,), optional
+        Time of each position, s; required when an obstacle moves (its centre then moves
+        linearly along each segment, and the distance is taken on the relative path).
+    """
+    out = []
+    for o in obstacles:
+        P, c = path_xy, o.center
+        if o.moving:
+            if times is None:
+                raise ValueError("path_clearance: a moving obstacle needs the time of each path point")
+            P, c = path_xy - o.center_at(times), np.zeros(2)
+        d = np.hypot(*(P[0] - c)) if len(P) == 1 else _segment_distance(P, c).min()
+        out.append(float(d - o.radius))
+    return out
 
 
 def road_violation(states: np.ndarray, reference: np.ndarray, width_right: float,
@@ -184,7 +224,8 @@ def summarize(states: np.ndarray, inputs: np.ndarray, reference: np.ndarray, sta
     states = np.asarray(states, dtype=float)
     inputs = np.asarray(inputs, dtype=float).reshape(-1, 2)
     path = dense_path(states, inputs, ts, params) if len(inputs) else states
-    clearances = path_clearance(path[:, :2], list(obstacles))
+    times = dense_times(states, inputs, ts, params) if len(inputs) else np.zeros(len(states))
+    clearances = path_clearance(path[:, :2], list(obstacles), times)
     min_clear = min(clearances) if clearances else None
     summary = {
         "steps": int(len(inputs)),

@@ -3,6 +3,10 @@
 Every function takes plain data (``result.json`` dictionaries or a
 :class:`mpcbook.controllers.base.ControlProblem`) and returns a ``Figure`` with
 labelled axes and units; nothing here runs a controller.
+
+A moving obstacle is drawn where it is: in a static figure at a few times (ghosts, fading
+into the past, each labelled with its time, on its dotted track) with the cars' positions
+at the same times marked on their paths; in the animation at each frame's time.
 """
 
 from __future__ import annotations
@@ -21,8 +25,8 @@ from matplotlib.patches import Circle  # noqa: E402
 
 from .constraints import Obstacle, tangent_halfspace  # noqa: E402
 
-__all__ = ["COLORS", "road_edges", "draw_road", "fig_paths", "fig_inputs", "fig_tangent_construction",
-           "fig_solve_times", "animate_overtaking", "first_window_inside"]
+__all__ = ["COLORS", "road_edges", "draw_road", "draw_obstacles", "ghost_times", "fig_paths", "fig_inputs",
+           "fig_tangent_construction", "fig_solve_times", "animate_overtaking", "first_window_inside"]
 
 #: The paper's colours: NMPC blue, LPVMPC red.
 COLORS = {"nmpc": "tab:blue", "lpvmpc": "tab:red"}
@@ -40,20 +44,59 @@ def road_edges(reference: np.ndarray, width_right: float, width_left: float) -> 
 
 
 def draw_road(ax, reference: np.ndarray, width_right: float, width_left: float,
-              obstacles=(), margin: float = 0.0) -> None:
-    """Road band (eq. 5), centre reference, and obstacles (eq. 7) on ``ax``."""
+              obstacles=(), margin: float = 0.0, times=(0.0,)) -> None:
+    """Road band (eq. 5), centre reference, and obstacles (eq. 7) on ``ax``.
+
+    ``obstacles`` are :class:`Obstacle` objects or their ``result.json`` dictionaries; a moving
+    one is drawn at each of ``times`` (s, :func:`draw_obstacles`).
+    """
     left, right = road_edges(reference, width_right, width_left)
     poly = np.vstack([left, right[::-1]])
     ax.fill(poly[:, 0], poly[:, 1], color="0.92", zorder=0, label="road band (eq. 5)")
     ax.plot(left[:, 0], left[:, 1], color="0.4", lw=1.0)
     ax.plot(right[:, 0], right[:, 1], color="0.4", lw=1.0)
     ax.plot(reference[:, 0], reference[:, 1], "k--", lw=0.8, label="reference")
-    for j, ob in enumerate(obstacles):
-        o = ob if isinstance(ob, Obstacle) else Obstacle(ob["x"], ob["y"], ob["radius"])
-        ax.add_patch(Circle((o.x, o.y), o.radius, color="0.25", zorder=3,
-                            label="obstacle" if j == 0 else None))
-        if margin > 0:
-            ax.add_patch(Circle((o.x, o.y), o.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
+    draw_obstacles(ax, obstacles, margin, times)
+
+
+def _obstacle(ob) -> Obstacle:
+    return ob if isinstance(ob, Obstacle) else Obstacle.from_dict(ob)
+
+
+def draw_obstacles(ax, obstacles, margin: float = 0.0, times=(0.0,)) -> None:
+    """Obstacle discs (eq. 7) on ``ax``; a moving one at each of ``times`` (s).
+
+    A static obstacle is one dark disc. A moving one is drawn at every time in ``times``, the
+    latest darkest and earlier ones fading (ghosts), each labelled ``t = ... s``, on the dotted
+    track of its centre from the first to the last time.
+    """
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    for j, ob in enumerate(map(_obstacle, obstacles)):
+        label = "obstacle" if j == 0 else None
+        if not ob.moving:
+            ax.add_patch(Circle((ob.x, ob.y), ob.radius, color="0.25", zorder=3, label=label))
+            if margin > 0:
+                ax.add_patch(Circle((ob.x, ob.y), ob.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
+            continue
+        centres = ob.center_at(times)
+        if len(times) > 1:
+            track = ob.center_at(np.linspace(times.min(), times.max(), 50))
+            ax.plot(track[:, 0], track[:, 1], ":", color="0.25", lw=1.0, zorder=3,
+                    label="moving obstacle's centre" if j == 0 else None)
+        for m, (t, c) in enumerate(zip(times, centres, strict=True)):
+            alpha = 0.85 if len(times) == 1 else 0.2 + 0.65 * m / (len(times) - 1)
+            ax.add_patch(Circle(tuple(c), ob.radius, color="0.25", alpha=alpha, zorder=3,
+                                label=label if m == len(times) - 1 else None))
+            if margin > 0:
+                ax.add_patch(Circle(tuple(c), ob.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
+            if len(times) > 1:
+                ax.annotate(f"t = {t:.1f} s", tuple(c), fontsize=6, ha="center", va="center", color="white",
+                            zorder=4, clip_on=True)
+
+
+def ghost_times(duration: float, count: int = 5) -> np.ndarray:
+    """``count`` evenly spaced times in ``[0, duration]`` (s) at which to draw moving obstacles."""
+    return np.linspace(0.0, max(float(duration), 0.0), count)
 
 
 def _runs(results: Mapping[str, dict]):
@@ -81,12 +124,20 @@ def fig_paths(results: Mapping[str, dict], reference: np.ndarray, width_right: f
         Half-width of the zoomed panel, m.
     """
     obstacles = next(iter(results.values())).get("obstacles", []) if results else []
+    moving = any(_obstacle(o).moving for o in obstacles)
+    times = (0.0,)
+    if moving:  # ghosts of the moving obstacles, and the cars at the same times
+        times = ghost_times(max((len(r["states"]) - 1) * r["ts"] for r in results.values()))
     ncols = 2 if zoom is not None else 1
     fig, axes = plt.subplots(1, ncols, figsize=(6.5 * ncols, 5.0), squeeze=False)
     for ax in axes[0]:
-        draw_road(ax, reference, width_right, width_left, obstacles)
-        for label, _res, S, _ in _runs(results):
+        draw_road(ax, reference, width_right, width_left, obstacles, times=times)
+        for label, res, S, _ in _runs(results):
             ax.plot(S[:, 0], S[:, 1], color=_color(label), lw=1.6, label=label)
+            if moving:
+                k = np.minimum(np.round(np.asarray(times) / res["ts"]).astype(int), len(S) - 1)
+                ax.plot(S[k, 0], S[k, 1], "o", color=_color(label), ms=4, mec="k", mew=0.5, zorder=5,
+                        label=f"{label} at the obstacle's times")
         ax.set_xlabel("X (m)")
         ax.set_ylabel("Y (m)")
         ax.set_aspect("equal", adjustable="datalim")
@@ -215,11 +266,14 @@ def animate_overtaking(results: Mapping[str, dict], reference: np.ndarray, width
     """GIF of the overtaking: each controller's car and its predicted horizon, frame by frame."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    obstacles = next(iter(results.values())).get("obstacles", [])
+    obstacles = [_obstacle(o) for o in next(iter(results.values())).get("obstacles", [])]
     n = min(len(r["inputs"]) for r in results.values())
     frames = frames if frames is not None else range(n)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    draw_road(ax, reference, width_right, width_left, obstacles)
+    draw_road(ax, reference, width_right, width_left, [o for o in obstacles if not o.moving])
+    movers = [(o, ax.add_patch(Circle((o.x, o.y), o.radius, color="0.25", zorder=3,
+                                      label="moving obstacle" if j == 0 else None)))
+              for j, o in enumerate(o for o in obstacles if o.moving)]
     artists = {}
     for label in results:
         c = _color(label)
@@ -242,11 +296,14 @@ def animate_overtaking(results: Mapping[str, dict], reference: np.ndarray, width
             if k < len(plans) and plans[k]:
                 P = np.asarray(plans[k])
                 plan.set_data(P[:, 0], P[:, 1])
+        t_k = k * next(iter(results.values()))["ts"]
+        for ob, disc in movers:  # where the obstacle is at this frame
+            disc.center = tuple(ob.center_at(t_k))
         lead = np.asarray(next(iter(results.values()))["states"])[k]
         cx, cy = (lead[0], lead[1]) if center is None else center
         ax.set_xlim(cx - half_width, cx + half_width)
         ax.set_ylim(cy - 0.7 * half_width, cy + 0.7 * half_width)
-        title.set_text(f"t = {k * next(iter(results.values()))['ts']:.2f} s")
+        title.set_text(f"t = {t_k:.2f} s")
         return []
 
     anim = FuncAnimation(fig, update, frames=list(frames), blit=False)

@@ -12,6 +12,8 @@ Besides CONTRACT.md's keys, mpcbook accepts (documented in README.md):
 * ``[road] generator = "paper-sine"`` with any of the generator's parameters as
   keys of ``[road]`` (``amplitude``, ``wavelength``, ``v_bend``, ``v_straight``,
   ``n_points``);
+* ``[[obstacle]] vx, vy``: a moving obstacle's constant world-frame velocity from ``t = 0``,
+  m/s (default 0);
 * ``[controller]``: every field of :class:`mpcbook.params.MPCParams` (weights ``Q``,
   ``R``, ``P``, bounds, rate limits, ``heading_bound``, slack weights, solver tolerance).
 """
@@ -38,7 +40,8 @@ __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "r
 
 _TOP_KEYS = {"name", "description", "road", "obstacle", "initial", "controller", "simulation"}
 _ROAD_KEYS = {"x", "y", "generator", "file", "width_right", "width_left"}
-_OBSTACLE_KEYS = {"x", "y", "radius"}
+_OBSTACLE_KEYS = {"x", "y", "radius"}  # required
+_OBSTACLE_OPTIONAL = {"vx", "vy"}  # m/s, world frame, constant from t = 0 (default 0: static)
 _CHOICES = {
     "discretization": ("euler", "zoh"),
     "obstacle_constraint": ("soft", "hard"),
@@ -361,13 +364,15 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
     obstacles = []
     for j, ob in enumerate(obstacles_raw):
         fname = f"obstacle[{j}]"
-        _table(src, fname, ob, _OBSTACLE_KEYS)
-        for key in _OBSTACLE_KEYS:
+        _table(src, fname, ob, _OBSTACLE_KEYS | _OBSTACLE_OPTIONAL)
+        for key in sorted(_OBSTACLE_KEYS):
             if key not in ob:
                 raise ScenarioError(src, f"{fname}.{key}", "missing (required)")
         obstacles.append(Obstacle(x=_number(src, f"{fname}.x", ob["x"]),
                                   y=_number(src, f"{fname}.y", ob["y"]),
-                                  radius=_number(src, f"{fname}.radius", ob["radius"], positive=True)))
+                                  radius=_number(src, f"{fname}.radius", ob["radius"], positive=True),
+                                  vx=_number(src, f"{fname}.vx", ob.get("vx", 0.0)),
+                                  vy=_number(src, f"{fname}.vy", ob.get("vy", 0.0))))
 
     if "initial" not in data:
         raise ScenarioError(src, "initial", "missing (required table)")
@@ -396,8 +401,11 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
             j = obstacles.index(block.obstacle)
             x, y = nx, ny
             steps = min(steps, max(1, len(x) - mpc.horizon - 1))
+            where = (f"where the car meets it, {block.arc_length:.1f} m along the road; it moves, and its centre "
+                     f"comes closest at {block.closest_arc_length:.1f} m" if block.obstacle.moving
+                     else f"at {block.arc_length:.1f} m along it")
             note = (f"obstacle[{j}] blocks the whole road (free gaps {block.gaps[0]:.2f} m left, "
-                    f"{block.gaps[1]:.2f} m right) at {block.arc_length:.1f} m along it: the reference brakes "
+                    f"{block.gaps[1]:.2f} m right) {where}: the reference brakes "
                     f"to {mpc.vx_min:g} m/s and ends {block.obstacle.radius + mpc.safety_margin + 1.5:.1f} m "
                     f"before its centre; the run has {steps} steps (brake_for_blockage = false keeps the paper's "
                     "behaviour)")

@@ -33,12 +33,15 @@ one cold-start IPOPT (first step) and one with IPOPT's warm-start options. A ste
 only sets numbers: initial state, reference window, road half-spaces, obstacle data
 and the previous input are ``opti.parameter``\ s.
 
-**Obstacles.** One parameter slot per obstacle, so the structure never changes. An
-obstacle farther from the car than the horizon can reach (``(N + 1) ts`` times the
-larger of the car's and the reference's speed, plus the radius and the road width)
-gets radius 0 at its true centre: its rows then only ask the plan to stay half a
-chord (plus the deviation below) away from a centre it cannot reach, so they are
-inactive and cost a few cheap rows per step.
+**Obstacles.** One parameter slot per obstacle and predicted step, so the structure never
+changes: the centre ``c_{i|k}`` of obstacle ``j`` at step ``i`` is where it is at
+``t = (k + i) ts`` (:meth:`mpcbook.constraints.Obstacle.centers_over_horizon`; the same
+centre at every step for a static obstacle). An obstacle farther from the car than the
+horizon can reach (``(N + 1) ts`` times the larger of the car's and the reference's speed,
+plus the radius and the road width) at every one of its predicted positions gets radius 0
+at its true centres: its rows then only ask the plan to stay half a chord (plus the
+deviation below) away from centres it cannot reach, so they are inactive and cost a few
+cheap rows per step.
 
 **Sampling margin** (``mpc.sampling_margin``, default on). Eq. (7) holds only at the
 samples, and the car moves between them. Two effects, both in the NLP:
@@ -60,20 +63,25 @@ samples, and the car moves between them. Two effects, both in the NLP:
 
 So, for each sample ``i = 1..N`` and each adjacent chord::
 
-    |p_i - c|^2 - |p_i - p_{i-1}|^2 / 4 >= (r + delta_{i-1})^2    (chord i-1 -> i)
-    |p_i - c|^2 - |p_{i+1} - p_i|^2 / 4 >= (r + delta_i)^2        (chord i -> i+1; i = N: eq. 7)
+    |p_i - c_i|^2 - |p_i - p_{i-1} - ts v|^2 / 4 >= (r + delta_{i-1})^2    (chord i-1 -> i)
+    |p_i - c_i|^2 - |p_{i+1} - p_i - ts v|^2 / 4 >= (r + delta_i)^2        (chord i -> i+1; i = N: eq. 7)
 
 (the first chord's start ``p_0`` is the measured state, which the previous step's plan
-kept outside). With ``sampling_margin = False`` only eq. (7) itself is imposed (the
-paper as written). ``r`` is the obstacle radius plus ``mpc.safety_margin``.
+kept outside). ``c_i`` is the obstacle's centre at step ``i`` and ``v`` its velocity: a
+moving obstacle's chords are those of the **relative** path ``p - c``, whose step is the
+car's step minus the obstacle's ``ts v`` (``v = 0``: a static obstacle, the rows above
+without it). The centre moves linearly, so the relative path leaves its chord by as much
+as the car's path leaves its own, and ``delta_i`` is unchanged. With
+``sampling_margin = False`` only eq. (7) itself is imposed at each ``c_i`` (the paper as
+written). ``r`` is the obstacle radius plus ``mpc.safety_margin``.
 
 **Which side.** The circle makes Problem 1 non-convex: IPOPT converges to the side
 its initial guess lies on. The side is therefore chosen, once per obstacle, by
 :func:`mpcbook.constraints.free_side` (the wider free gap between disc and road
-edge). Whenever an active obstacle has a point of the initial guess beside it on the
-wrong side or inside its enlarged disc (always the case at the first step the
-obstacle appears ahead, since the reference runs through it), that point is moved
-along the road normal to the middle of the free gap. Otherwise the guess is the
+edge, where the car meets the obstacle when it moves). Whenever an active obstacle
+has a point of the initial guess beside it on the wrong side or inside its enlarged
+disc (always the case at the first step the obstacle appears ahead, since the reference
+runs through it), that point is moved along the road normal to the middle of the free gap. Otherwise the guess is the
 shifted previous solution. The side is thus a property of the road, never luck.
 
 **Warm start.** From the second step on, primal *and* dual (``lam_g``) start from the
@@ -239,41 +247,60 @@ def road_parameters(problem: ControlProblem, window: np.ndarray) -> tuple[np.nda
 
 
 def obstacle_parameters(problem: ControlProblem, radii: np.ndarray, z: np.ndarray,
-                        window: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centres (2, M), effective radii (M,) and activity of the obstacles for one step.
+                        window: np.ndarray, k: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predicted centres, effective radii and activity of the obstacles for the step at sample ``k``.
 
-    An obstacle is active when its disc is within ``(N + 1) ts v + R_1 + R_2`` of the car,
-    ``v`` the larger of the car's and the window's reference speed; an inactive one keeps
-    its true centre and gets radius 0, so its rows are inactive (module notes).
+    An obstacle is active when its disc is within ``(N + 1) ts v + R_1 + R_2`` of the car at
+    one of its predicted positions at least, ``v`` the larger of the car's and the window's
+    reference speed; an inactive one keeps its true centres and gets radius 0, so its rows
+    are inactive (module notes).
+
+    Returns
+    -------
+    centres : numpy.ndarray, shape (M, N + 1, 2)
+        Centre of obstacle ``j`` at predicted step ``i`` (``t = (k + i) ts``), m.
+    radii : numpy.ndarray, shape (M,)
+        Radius plus safety margin, or 0 when inactive, m.
+    active : numpy.ndarray of bool, shape (M,)
     """
     M, N = len(problem.obstacles), len(window) - 1
-    centres = np.array([[ob.x, ob.y] for ob in problem.obstacles]).T.reshape(2, M)
+    ts = problem.mpc.ts
+    centres = np.array([ob.centers_over_horizon(k, N, ts) for ob in problem.obstacles]).reshape(M, N + 1, 2)
     speed = max(abs(z[2]), float(np.max(np.hypot(window[:, 2], window[:, 3]))))
-    reach = (N + 1) * problem.mpc.ts * speed + problem.width_left + problem.width_right
-    active = np.hypot(centres[0] - z[0], centres[1] - z[1]) - radii <= reach
+    reach = (N + 1) * ts * speed + problem.width_left + problem.width_right
+    nearest = np.min(np.hypot(centres[:, :, 0] - z[0], centres[:, :, 1] - z[1]), axis=1) if M else np.zeros(0)
+    active = nearest - radii <= reach
     return centres, np.where(active, radii, 0.0), active
 
 
 def push_to_free_side(Zg: np.ndarray, window: np.ndarray, problem: ControlProblem, radii: np.ndarray,
-                      sides: tuple[int, ...], active: np.ndarray) -> bool:
+                      sides: tuple[int, ...], active: np.ndarray, centres: np.ndarray | None = None) -> bool:
     """Move guessed positions beside an active obstacle to the middle of its free gap (in place).
 
     A sample ``i >= 1`` of ``Zg`` (6 x N+1) is *beside* obstacle ``j`` when its along-road
     distance from the centre (in the frame of its reference point) is below the enlarged
-    radius ``R = sqrt(r^2 + (L/2)^2)``; it is *wrong* when it lies inside that disc or on
-    the other side. Such a point moves along the road normal to the middle between the
-    disc and the free side's road edge. Returns whether any point moved.
+    radius ``R = sqrt(r^2 + (L/2)^2)``, ``L`` the step of the path relative to the obstacle;
+    it is *wrong* when it lies inside that disc or on the other side. Such a point moves
+    along the road normal to the middle between the disc and the free side's road edge.
+    ``centres`` (M, N + 1, 2), m, are the obstacles' centres at the steps (a moving
+    obstacle's predicted positions, :func:`obstacle_parameters`); default: the centres at
+    ``t = 0``. Returns whether any point moved.
     """
     moved = False
+    ts = problem.mpc.ts
     for j in np.flatnonzero(active):
         ob, side = problem.obstacles[j], sides[j]
         for i in range(1, Zg.shape[1]):
             X_r, Y_r, psi_r = window[i, 0], window[i, 1], window[i, 4]
+            c = ob.center if centres is None else centres[j, i]
             t = np.array([math.cos(psi_r), math.sin(psi_r)])
             n = side * np.array([-math.sin(psi_r), math.cos(psi_r)])
-            step_len = np.hypot(*(Zg[0:2, i] - Zg[0:2, i - 1]))
+            step = Zg[0:2, i] - Zg[0:2, i - 1]
+            if ob.moving:  # the step of the path relative to the obstacle
+                step = step - ts * ob.velocity
+            step_len = np.hypot(*step)
             R = math.sqrt(radii[j] ** 2 + (step_len / 2) ** 2)
-            d = Zg[0:2, i] - ob.center
+            d = Zg[0:2, i] - c
             along, lateral = float(t @ d), float(n @ d)
             if abs(along) >= R:
                 continue
@@ -282,7 +309,7 @@ def push_to_free_side(Zg: np.ndarray, window: np.ndarray, problem: ControlProble
                 continue
             # the free side's road edge, measured from the centre along n
             edge = (problem.width_left if side > 0 else problem.width_right) - float(
-                n @ (ob.center - np.array([X_r, Y_r])))
+                n @ (c - np.array([X_r, Y_r])))
             target = 0.5 * (needed + edge) if edge > needed else needed
             Zg[0:2, i] += (target - lateral) * n
             moved = True
@@ -333,10 +360,11 @@ class NMPC:
         self.n_obs = len(problem.obstacles)
         self.radii = np.array([ob.radius + mpc.safety_margin for ob in problem.obstacles])
         self.sides = tuple(free_side(ob, problem.reference, problem.width_right, problem.width_left,
-                                     mpc.safety_margin) for ob in problem.obstacles)
+                                     mpc.safety_margin, ts=mpc.ts) for ob in problem.obstacles)
         # obstacles that leave no gap on either side of the road: a failed step brakes for them
         self.blocking = np.array([max(side_gaps(ob, problem.reference, problem.width_right, problem.width_left,
-                                                mpc.safety_margin)) < 0.0 for ob in problem.obstacles], dtype=bool)
+                                                mpc.safety_margin, ts=mpc.ts)) < 0.0
+                                  for ob in problem.obstacles], dtype=bool)
         self.substeps = 1 if mpc.discretization == "euler" else prediction_substeps(
             mpc.vx_min, mpc.ts, problem.vehicle)
         self.model_step = self._prediction_model()
@@ -377,8 +405,9 @@ class NMPC:
         u_prev = opti.parameter(2)  # input applied at k - 1 (rate limit, Sec. IV)
         road_G = opti.parameter(2, 2 * N)  # eq. (6): G_i = road_G[:, 2i:2i+2] for i = 1..N
         road_h = opti.parameter(2, N)
-        obs_c = opti.parameter(2, max(M, 1))  # obstacle centres, eq. (7)
-        obs_r = opti.parameter(1, max(M, 1))  # radius + safety margin (0 = inactive)
+        Mp = max(M, 1)
+        obs_c = opti.parameter(2, (N + 1) * Mp)  # eq. (7): centre of obstacle j at step i in column i Mp + j
+        obs_r = opti.parameter(1, Mp)  # radius + safety margin (0 = inactive)
 
         # ---- objective, eq. (11a)
         Q, R, P = (ca.DM(np.diag(w)) for w in (mpc.Q, mpc.R, mpc.P))
@@ -411,14 +440,14 @@ class NMPC:
             dev = dev_fn.map(N)(Z[:, :-1], U) if mpc.sampling_margin else None
             rows = []
             for i in range(1, N + 1):
-                for j in range(M):
-                    d2 = ca.sumsqr(pos[:, i] - obs_c[:, j])
+                for j, ob in enumerate(self.problem.obstacles):
+                    d2 = ca.sumsqr(pos[:, i] - obs_c[:, i * Mp + j])  # centre at step i
                     r = obs_r[0, j]
                     if mpc.sampling_margin:  # chords i-1 -> i and i -> i+1 (none after N)
-                        back = ca.sumsqr(pos[:, i] - pos[:, i - 1]) / 4
+                        back = ca.sumsqr(self._relative_step(pos[:, i] - pos[:, i - 1], ob)) / 4
                         rows.append(d2 - back - (r + dev[i - 1]) ** 2)
                         if i < N:
-                            ahead = ca.sumsqr(pos[:, i + 1] - pos[:, i]) / 4
+                            ahead = ca.sumsqr(self._relative_step(pos[:, i + 1] - pos[:, i], ob)) / 4
                             rows.append(d2 - ahead - (r + dev[i]) ** 2)
                         else:
                             rows.append(d2 - r**2)  # eq. (7) at the last sample
@@ -450,6 +479,12 @@ class NMPC:
         self._solve_warm = opti.to_function("nmpc_warm", inputs, outputs)
         self.opti, self.nx, self.ng = opti, opti.nx, opti.ng
 
+    def _relative_step(self, step, ob):
+        """A chord of the path relative to the obstacle: the car's step minus the obstacle's ``ts v``."""
+        if not ob.moving:
+            return step
+        return step - ca.DM(self.problem.mpc.ts * ob.velocity)
+
     def _subject_to(self, opti: ca.Opti, name: str, constraint, rows: int) -> None:
         """Add one constraint group and remember its slice of ``lam_g`` for the dual shift."""
         start = opti.ng
@@ -477,8 +512,8 @@ class NMPC:
         z = np.asarray(z, dtype=float).reshape(6)
         u_prev = np.asarray(u_prev, dtype=float).reshape(2)
         window = self.problem.window(k)
-        params, active = self._parameters(z, window, u_prev)
-        x0, lam0, kind = self._initial_guess(z, window, active)
+        params, active, centres = self._parameters(k, z, window, u_prev)
+        x0, lam0, kind = self._initial_guess(z, window, active, centres)
         self.last_guess = {"x0": x0, "lam_g0": lam0, "kind": kind}
         solve = self._solve_warm if kind == "shifted" else self._solve_cold
         info: dict = {"warm_start": kind, "active_obstacles": np.flatnonzero(active).tolist(),
@@ -539,7 +574,7 @@ class NMPC:
         z = np.asarray(z, dtype=float).reshape(6)
         u_prev = np.asarray(u_prev, dtype=float).reshape(2)
         window = self.problem.window(k)
-        params, active = self._parameters(z, window, u_prev)
+        params, active, _ = self._parameters(k, z, window, u_prev)
         Zg = (window if states_guess is None else np.asarray(states_guess, dtype=float)).T.copy()
         Ug = np.zeros((2, self.N)) if inputs_guess is None else np.asarray(inputs_guess, dtype=float).T
         Zg[:, 0] = z
@@ -575,17 +610,20 @@ class NMPC:
         return status, x, lam
 
     # ------------------------------------------------------------------ pieces of a step
-    def _parameters(self, z: np.ndarray, window: np.ndarray, u_prev: np.ndarray):
-        """Numerical values of every ``opti.parameter`` (and which obstacles are active)."""
+    def _parameters(self, k: int, z: np.ndarray, window: np.ndarray, u_prev: np.ndarray):
+        """Numerical values of every ``opti.parameter``, which obstacles are active, and their
+        predicted centres (M, N + 1, 2)."""
         G, h = road_parameters(self.problem, window)
-        centres, radii = np.zeros((2, max(self.n_obs, 1))), np.zeros((1, max(self.n_obs, 1)))
+        Mp = max(self.n_obs, 1)
+        centres, radii = np.zeros((2, self.N + 1, Mp)), np.zeros((1, Mp))
         active = np.zeros(self.n_obs, dtype=bool)
+        predicted = np.zeros((0, self.N + 1, 2))
         if self.n_obs:
-            centres[:, :self.n_obs], radii[0, :self.n_obs], active = obstacle_parameters(
-                self.problem, self.radii, z, window)
-        return [z, window.T, u_prev, G, h, centres, radii], active
+            predicted, radii[0, :self.n_obs], active = obstacle_parameters(self.problem, self.radii, z, window, k)
+            centres[:, :, :self.n_obs] = predicted.transpose(2, 1, 0)
+        return [z, window.T, u_prev, G, h, centres.reshape(2, -1), radii], active, predicted
 
-    def _initial_guess(self, z: np.ndarray, window: np.ndarray, active: np.ndarray):
+    def _initial_guess(self, z: np.ndarray, window: np.ndarray, active: np.ndarray, centres: np.ndarray):
         """``(x0, lam_g0, kind)``: shifted previous solution, else the reference; then pushed."""
         if self._plan is None or self._plan_age + 1 >= self.N:
             Zg, Ug = window.T.copy(), np.zeros((2, self.N))
@@ -602,7 +640,7 @@ class NMPC:
             lam = self._shift_duals(self._duals, shift)
             kind = "shifted"
         Zg[:, 0] = z
-        if push_to_free_side(Zg, window, self.problem, self.radii, self.sides, active):
+        if push_to_free_side(Zg, window, self.problem, self.radii, self.sides, active, centres):
             kind = "pushed" if kind == "shifted" else kind
         return np.concatenate([Zg.ravel(order="F"), Ug.ravel(order="F")]), lam, kind
 

@@ -59,6 +59,15 @@ def build_parser() -> argparse.ArgumentParser:
     ben.add_argument("--quick", action="store_true", help="a few steps per path (for tests)")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    camp = sub.add_parser("campaign", help="Monte-Carlo campaign: every controller on scenarios drawn from a spec, "
+                          "on Dask (docs/campaigns.md)")
+    camp.add_argument("spec", help="campaign spec (TOML)")
+    camp.add_argument("--out", required=True, help="campaign folder (a rerun resumes it)")
+    camp.add_argument("--workers", type=_positive_int, default=None,
+                      help="worker processes of the local Dask cluster (default: the cores)")
+    camp.add_argument("--scheduler", default=None, help="submit to an existing Dask scheduler, tcp://HOST:PORT")
+    camp.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -134,6 +143,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                      quick=args.quick or is_quick())
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import DaskMissing, load_spec, run_campaign
+
+    if args.scheduler is not None and args.workers is not None:
+        raise UsageError("mpcbook campaign: --workers sizes the local cluster; the --scheduler's cluster has its own")
+    try:
+        return run_campaign(load_spec(args.spec), args.out, workers=args.workers, scheduler=args.scheduler,
+                            progress=not args.quiet)
+    except DaskMissing as err:
+        raise UsageError(str(err)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mpcbook`` console script."""
     from .scenario import ScenarioError
@@ -141,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
-                   "reproduce": _cmd_reproduce, "bench": _cmd_bench}[args.command]
+                   "reproduce": _cmd_reproduce, "bench": _cmd_bench, "campaign": _cmd_campaign}[args.command]
         return handler(args)
     except (UsageError, ScenarioError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -35,6 +35,7 @@ import os
 import sys
 import time
 import traceback
+import uuid
 from pathlib import Path
 
 from ..simulate import _Progress
@@ -109,12 +110,17 @@ def _check_folder(out: Path, spec: CampaignSpec) -> dict:
     return state
 
 
-def _client(workers: int | None, scheduler: str | None):
+def _require_dask() -> None:
     try:
-        from distributed import Client, LocalCluster
+        import distributed  # noqa: F401
     except ImportError:
         raise DaskMissing(f"mpcbook campaign needs Dask's distributed scheduler: {INSTALL_HINT}") from None
+
+
+def _client(workers: int | None, scheduler: str | None):
     import logging
+
+    from distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler, timeout="20s"), None
@@ -146,6 +152,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
         0 when every run is finished (``summary.json`` and ``report.md`` written), 130 after
         Ctrl-C, 1 when some runs were lost with their workers (rerun to resume).
     """
+    _require_dask()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lock = open(out / ".lock", "w")  # noqa: SIM115  (held for the whole campaign)
@@ -205,8 +212,10 @@ def _execute(spec: CampaignSpec, todo: list[tuple[int, str]], out: Path, workers
     interrupted = False
     futures = []
     try:
-        tag = spec_hash(spec)  # the spec travels with each task (not scattered: a lost worker would lose it)
-        keys = {f"mpcbook-{tag}-{run_name(r, c)}": (r, c) for r, c in todo}
+        # the spec travels with each task (not scattered: a lost worker would lose it); the keys are new
+        # for each session, so no task of an earlier, killed client is ever mistaken for one of these
+        tag = f"mpcbook-{spec_hash(spec)}-{uuid.uuid4().hex[:8]}"
+        keys = {f"{tag}-{run_name(r, c)}": (r, c) for r, c in todo}
         futures = [client.submit(execute_run, spec, r, c, key=key, pure=False) for key, (r, c) in keys.items()]
         for future in as_completed(futures):
             r, c = keys[future.key]

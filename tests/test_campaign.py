@@ -275,7 +275,7 @@ def test_execute_run_returns_the_result_or_the_error(tmp_path):
     bad = execute_run(spec, 2, "nmpc")
     assert set(bad) == {"error"} and bad["error"]["error"].startswith("ScenarioError: ")
     assert "road.x: needs at least horizon + 2" in bad["error"]["error"] and "Traceback" in bad["error"]["traceback"]
-    assert bad["error"]["campaign"]["run"] == 2
+    assert bad["error"]["campaign"]["run"] == 2 and bad["error"]["campaign"]["values"] == draw(spec, 2)[0]
 
 
 # ---------------------------------------------------------------- the runner on a local cluster

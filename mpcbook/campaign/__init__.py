@@ -15,10 +15,10 @@ Dask (``dask[distributed]``) is the optional extra ``campaign``; only :mod:`.run
 it runs.
 """
 
-from .draws import apply_draw, draw, draw_scenario
+from .draws import apply_draw, draw
 from .runner import DaskMissing, execute_run, run_campaign
 from .spec import VARY_KEYS, CampaignSpec, SpecError, load_spec
 from .summary import summarize_campaign, wilson_interval
 
-__all__ = ["CampaignSpec", "SpecError", "VARY_KEYS", "load_spec", "draw", "apply_draw", "draw_scenario",
+__all__ = ["CampaignSpec", "SpecError", "VARY_KEYS", "load_spec", "draw", "apply_draw",
            "run_campaign", "execute_run", "DaskMissing", "summarize_campaign", "wilson_interval"]

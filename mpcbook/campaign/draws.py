@@ -39,7 +39,7 @@ from .roadframe import RoadFrame, road_coordinates, road_point
 if TYPE_CHECKING:  # the spec module validates with apply_draw: no import back at run time
     from .spec import CampaignSpec
 
-__all__ = ["draw", "apply_draw", "draw_scenario"]
+__all__ = ["draw", "apply_draw"]
 
 _POSITION_KEYS = ("obstacle_offset", "obstacle_shift")
 _SPEED_KEYS = ("obstacle_speed", "obstacle_lateral_speed")
@@ -132,10 +132,3 @@ def apply_draw(spec: CampaignSpec, values: dict, subset: list[int] | None) -> Sc
     if spec.steps is not None:
         scenario = scenario.with_steps(min(spec.steps, scenario.max_steps))
     return scenario
-
-
-def draw_scenario(spec: CampaignSpec, run: int) -> tuple[Scenario, dict]:
-    """The scenario of draw ``run`` and its record (``run``, ``values``, ``obstacles_present``, ``note``)."""
-    values, subset = draw(spec, run)
-    scenario = apply_draw(spec, values, subset)
-    return scenario, {"run": run, "values": values, "obstacles_present": subset, "note": scenario.note}

@@ -59,7 +59,8 @@ def fig_success_against(spec: CampaignSpec, records: list[dict], name: str):
     width = 0.8 / max(1, len(spec.controllers))
     labels: list[str] = []
     for m, c in enumerate(spec.controllers):
-        recs = [r for r in records if r["controller"] == c and r["state"] != "missing"]
+        recs = [r for r in records if r["controller"] == c and r["state"] != "missing"
+                and r.get("values", {}).get(name) is not None]
         if not recs:
             continue
         vals = np.array([r["values"][name] for r in recs], dtype=float)

@@ -39,7 +39,7 @@ import uuid
 from pathlib import Path
 
 from ..simulate import _Progress
-from .draws import draw_scenario
+from .draws import apply_draw, draw
 from .layout import ERROR, RESULT, is_finished, run_dir, run_name, write_json
 from .report import write_report
 from .spec import CampaignSpec, SpecError, spec_hash
@@ -69,8 +69,10 @@ def execute_run(spec: CampaignSpec, run: int, controller: str) -> dict:
     meta = {"campaign": spec.name, "fingerprint": spec_hash(spec), "run": run, "controller": controller,
             "solver": spec.solvers.get(controller)}
     try:
-        scenario, record = draw_scenario(spec, run)
-        meta.update(record)
+        values, subset = draw(spec, run)  # the draw first: a draw that is no valid scenario is recorded with it
+        meta.update(values=values, obstacles_present=subset)
+        scenario = apply_draw(spec, values, subset)
+        meta["note"] = scenario.note
         problem = scenario.control_problem()
         ctrl = make_controller(controller, problem, solver=spec.solvers.get(controller))
         result = run_closed_loop(problem, ctrl, scenario.initial_state, scenario.steps, scenario=scenario.name)

@@ -88,50 +88,49 @@ def fig_success_against(spec: CampaignSpec, records: list[dict], name: str):
     return fig
 
 
-def fig_clearances(spec: CampaignSpec, records: list[dict]):
-    """Histograms of each run's minimum clearance along the continuous path, m."""
+def _values(spec: CampaignSpec, records: list[dict], field: str) -> dict[str, np.ndarray]:
+    """Each controller's finished runs' value of ``field`` (missing values left out)."""
+    return {c: np.array([r[field] for r in records if r["controller"] == c and r["state"] == "finished"
+                         and r.get(field) is not None], dtype=float) for c in spec.controllers}
+
+
+def _histograms(data: dict[str, np.ndarray], edges: np.ndarray, marker: float, marker_text: str, xlabel: str,
+                title: str, log: bool = False):
+    """One step histogram per controller on shared bins, with a dotted line at ``marker``."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    data = {c: np.array([r["min_clearance_m"] for r in records if r["controller"] == c and r["state"] == "finished"
-                         and r.get("min_clearance_m") is not None], dtype=float) for c in spec.controllers}
-    every = np.concatenate([v for v in data.values() if v.size] or [np.zeros(1)])
-    edges = np.histogram_bin_edges(every, bins=30)
     for c, v in data.items():
         if v.size:
             ax.hist(v, bins=edges, histtype="step", lw=1.6, color=_color(c), label=f"{c} ({v.size} runs)")
-    ax.axvline(0.0, color="0.2", ls=":", lw=1.0)
-    ax.text(0.0, ax.get_ylim()[1] * 0.95, " collision below 0", fontsize=7, va="top")
-    ax.set_xlabel("minimum clearance along the continuous path (m)")
+    ax.axvline(marker, color="0.2", ls=":", lw=1.0)
+    ax.text(marker, ax.get_ylim()[1] * 0.95, marker_text, fontsize=7, va="top")
+    if log:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("runs")
-    ax.set_title("minimum clearance per run", fontsize=9)
+    ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def fig_clearances(spec: CampaignSpec, records: list[dict]):
+    """Histograms of each run's minimum clearance along the continuous path, m."""
+    data = _values(spec, records, "min_clearance_m")
+    every = np.concatenate([v for v in data.values() if v.size] or [np.zeros(1)])
+    return _histograms(data, np.histogram_bin_edges(every, bins=30), 0.0, " collision below 0",
+                       "minimum clearance along the continuous path (m)", "minimum clearance per run")
 
 
 def fig_step_times(spec: CampaignSpec, records: list[dict], ts: float):
     """Histograms of each run's median step time, ms (log scale), with the sample time ``ts`` (s)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    data = {c: 1e3 * np.array([r["median_step_time_s"] for r in records if r["controller"] == c
-                               and r["state"] == "finished" and r.get("median_step_time_s")], dtype=float)
-            for c in spec.controllers}
+    data = {c: 1e3 * v for c, v in _values(spec, records, "median_step_time_s").items()}
     every = np.concatenate([v for v in data.values() if v.size] or [np.ones(1)])
     edges = np.geomspace(max(every.min(), 1e-3) / 1.1, max(every.max(), 1e3 * ts) * 1.1, 30)
-    for c, v in data.items():
-        if v.size:
-            ax.hist(v, bins=edges, histtype="step", lw=1.6, color=_color(c), label=c)
-    ax.axvline(1e3 * ts, color="0.2", ls=":", lw=1.0)
-    ax.text(1e3 * ts, ax.get_ylim()[1] * 0.95, f" ts = {1e3 * ts:g} ms", fontsize=7, va="top")
-    ax.set_xscale("log")
-    ax.set_xlabel("median wall time per controller step of a run (ms, log scale)")
-    ax.set_ylabel("runs")
-    ax.set_title("median step time per run", fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return _histograms(data, edges, 1e3 * ts, f" ts = {1e3 * ts:g} ms",
+                       "median wall time per controller step of a run (ms, log scale)", "median step time per run",
+                       log=True)
 
 
 def _pct(x: float | None) -> str:

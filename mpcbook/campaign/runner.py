@@ -170,12 +170,13 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
         where = scheduler or f"a local cluster of {workers or _cores()} worker processes"
         print(f"campaign {spec.name}: {total - len(todo)} of {total} runs already finished in {out}; "
               f"{len(todo)} to run on {where}", file=sys.stderr)
+        started = _dt.datetime.now().isoformat(timespec="seconds")
         load_before = os.getloadavg()[0]
         t0 = time.perf_counter()
         done, lost, interrupted = (0, 0, False) if not todo else _execute(spec, todo, out, workers, scheduler,
                                                                            progress)
         wall = time.perf_counter() - t0
-        state["sessions"].append({"started": _dt.datetime.now().isoformat(timespec="seconds"),
+        state["sessions"].append({"started": started,
                                   "where": where, "workers": None if scheduler else (workers or _cores()),
                                   "scheduler": scheduler, "submitted": len(todo), "finished": done,
                                   "lost": lost, "interrupted": interrupted, "wall_s": wall,

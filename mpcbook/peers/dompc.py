@@ -202,8 +202,8 @@ class DoMPC:
         active = np.zeros(M, dtype=bool)
         obs = np.zeros(max(3 * M, 1))
         if M:
-            centres, radii, active = obstacle_parameters(pb, self.radii, z, window)
-            obs[:3 * M] = np.column_stack([centres.T, radii]).ravel()
+            centres, radii, active = obstacle_parameters(pb, self.radii, z, window, k)
+            obs[:3 * M] = np.column_stack([centres[:, 0, :], radii]).ravel()  # static: the centre at step 0
         for i in range(N + 1):
             self._tvp["_tvp", i, "z_ref"] = window[i]
             j = min(i, N - 1)  # stage N only carries the terminal cost

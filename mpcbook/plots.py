@@ -13,6 +13,10 @@ Two layers:
 Every function returns a ``Figure`` with labelled axes and units; nothing here runs a controller,
 and importing this module selects no matplotlib backend (the command line picks a file backend
 itself). Colours follow the order of the runs (matplotlib's colour cycle), never their labels.
+
+A moving obstacle is drawn where it is: in a static figure at a few times (ghosts, fading into the
+past, each labelled with its time, on its dotted track) with the cars' positions at the same times
+marked on their paths; in the animation at each frame's time.
 """
 
 from __future__ import annotations
@@ -29,8 +33,8 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from .constraints import Obstacle, tangent_halfspace
 
 __all__ = ["paths", "inputs", "solve_times", "overview", "save_figures", "named_runs", "road_edges", "draw_road",
-           "fig_paths", "fig_inputs", "fig_tangent_construction", "fig_solve_times", "animate_overtaking",
-           "first_window_inside"]
+           "draw_obstacles", "ghost_times", "fig_paths", "fig_inputs", "fig_tangent_construction",
+           "fig_solve_times", "animate_overtaking", "first_window_inside"]
 
 #: Sample time drawn on the step-time axes, s (Table II).
 _TS_LABEL = "sample time ts"
@@ -89,8 +93,12 @@ def road_edges(reference: np.ndarray, width_right: float, width_left: float) -> 
 
 
 def draw_road(ax, reference: np.ndarray, width_right: float, width_left: float,
-              obstacles=(), margin: float = 0.0) -> None:
-    """Road band (eq. 5), centre reference, and obstacles (eq. 7) on ``ax`` (no band when a width is NaN)."""
+              obstacles=(), margin: float = 0.0, times=(0.0,)) -> None:
+    """Road band (eq. 5), centre reference, and obstacles (eq. 7) on ``ax`` (no band when a width is NaN).
+
+    ``obstacles`` are :class:`Obstacle` objects or their ``result.json`` dictionaries; a moving
+    one is drawn at each of ``times`` (s, :func:`draw_obstacles`).
+    """
     if math.isfinite(width_right) and math.isfinite(width_left):
         left, right = road_edges(reference, width_right, width_left)
         poly = np.vstack([left, right[::-1]])
@@ -98,20 +106,65 @@ def draw_road(ax, reference: np.ndarray, width_right: float, width_left: float,
         ax.plot(left[:, 0], left[:, 1], color="0.4", lw=1.0)
         ax.plot(right[:, 0], right[:, 1], color="0.4", lw=1.0)
     ax.plot(reference[:, 0], reference[:, 1], "k--", lw=0.8, label="reference")
-    for j, ob in enumerate(obstacles):
-        o = ob if isinstance(ob, Obstacle) else Obstacle(ob["x"], ob["y"], ob["radius"])
-        ax.add_patch(Circle((o.x, o.y), o.radius, color="0.25", zorder=3,
-                            label="obstacle" if j == 0 else None))
-        if margin > 0:
-            ax.add_patch(Circle((o.x, o.y), o.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
+    draw_obstacles(ax, obstacles, margin, times)
+
+
+def _obstacle(ob) -> Obstacle:
+    return ob if isinstance(ob, Obstacle) else Obstacle.from_dict(ob)
+
+
+def draw_obstacles(ax, obstacles, margin: float = 0.0, times=(0.0,)) -> None:
+    """Obstacle discs (eq. 7) on ``ax``; a moving one at each of ``times`` (s).
+
+    A static obstacle is one dark disc. A moving one is drawn at every time in ``times``, the
+    latest darkest and earlier ones fading (ghosts), each labelled ``t = ... s``, on the dotted
+    track of its centre from the first to the last time.
+    """
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    for j, ob in enumerate(map(_obstacle, obstacles)):
+        label = "obstacle" if j == 0 else None
+        if not ob.moving:
+            ax.add_patch(Circle((ob.x, ob.y), ob.radius, color="0.25", zorder=3, label=label))
+            if margin > 0:
+                ax.add_patch(Circle((ob.x, ob.y), ob.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
+            continue
+        centres = ob.center_at(times)
+        if len(times) > 1:
+            track = ob.center_at(np.linspace(times.min(), times.max(), 50))
+            ax.plot(track[:, 0], track[:, 1], ":", color="0.25", lw=1.0, zorder=3,
+                    label="moving obstacle's centre" if j == 0 else None)
+        for m, (t, c) in enumerate(zip(times, centres, strict=True)):
+            alpha = 0.85 if len(times) == 1 else 0.2 + 0.65 * m / (len(times) - 1)
+            ax.add_patch(Circle(tuple(c), ob.radius, color="0.25", alpha=alpha, zorder=3,
+                                label=label if m == len(times) - 1 else None))
+            if margin > 0:
+                ax.add_patch(Circle(tuple(c), ob.radius + margin, fill=False, ls=":", color="0.25", zorder=3))
+            if len(times) > 1:
+                ax.annotate(f"t = {t:.1f} s", tuple(c), fontsize=6, ha="center", va="center", color="white",
+                            zorder=4, clip_on=True)
+
+
+def ghost_times(duration: float, count: int = 5) -> np.ndarray:
+    """``count`` evenly spaced times in ``[0, duration]`` (s) at which to draw moving obstacles."""
+    return np.linspace(0.0, max(float(duration), 0.0), count)
 
 
 def _draw_paths(ax, runs: list, reference: np.ndarray, width_right: float, width_left: float, obstacles,
                 adjustable: str) -> None:
-    """The runs' paths over the road band and the obstacles, on equal axes in m."""
-    draw_road(ax, reference, width_right, width_left, obstacles)
-    for label, _res, S, _, color in runs:
+    """The runs' paths over the road band and the obstacles, on equal axes in m.
+
+    A moving obstacle is drawn at a few times (:func:`ghost_times`) and each car's position at
+    the same times is marked on its path.
+    """
+    moving = any(_obstacle(o).moving for o in obstacles)
+    times = ghost_times(max((len(S) - 1) * res["ts"] for _, res, S, _, _ in runs)) if moving and runs else (0.0,)
+    draw_road(ax, reference, width_right, width_left, obstacles, times=times)
+    for label, res, S, _, color in runs:
         ax.plot(S[:, 0], S[:, 1], color=color, lw=1.6, label=label)
+        if moving:
+            k = np.minimum(np.round(np.asarray(times) / res["ts"]).astype(int), len(S) - 1)
+            ax.plot(S[k, 0], S[k, 1], "o", color=color, ms=4, mec="k", mew=0.5, zorder=5,
+                    label=f"{label} at the obstacle's times")
     ax.set_xlabel("X (m)")
     ax.set_ylabel("Y (m)")
     ax.set_aspect("equal", adjustable=adjustable)
@@ -435,11 +488,14 @@ def animate_overtaking(results: Mapping[str, dict], reference: np.ndarray, width
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     results = dict(named_runs(results))
-    obstacles = next(iter(results.values())).get("obstacles", [])
+    obstacles = [_obstacle(o) for o in next(iter(results.values())).get("obstacles", [])]
     n = min(len(r["inputs"]) for r in results.values())
     frames = frames if frames is not None else range(n)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    draw_road(ax, reference, width_right, width_left, obstacles)
+    draw_road(ax, reference, width_right, width_left, [o for o in obstacles if not o.moving])
+    movers = [(o, ax.add_patch(Circle((o.x, o.y), o.radius, color="0.25", zorder=3,
+                                      label="moving obstacle" if j == 0 else None)))
+              for j, o in enumerate(o for o in obstacles if o.moving)]
     artists = {}
     for label, c in zip(results, _colors(len(results)), strict=True):
         artists[label] = (ax.plot([], [], "-", color=c, lw=1.2, alpha=0.6)[0],
@@ -461,11 +517,14 @@ def animate_overtaking(results: Mapping[str, dict], reference: np.ndarray, width
             if k < len(plans) and plans[k]:
                 P = np.asarray(plans[k])
                 plan.set_data(P[:, 0], P[:, 1])
+        t_k = k * next(iter(results.values()))["ts"]
+        for ob, disc in movers:  # where the obstacle is at this frame
+            disc.center = tuple(ob.center_at(t_k))
         lead = np.asarray(next(iter(results.values()))["states"])[k]
         cx, cy = (lead[0], lead[1]) if center is None else center
         ax.set_xlim(cx - half_width, cx + half_width)
         ax.set_ylim(cy - 0.7 * half_width, cy + 0.7 * half_width)
-        title.set_text(f"t = {k * next(iter(results.values()))['ts']:.2f} s")
+        title.set_text(f"t = {t_k:.2f} s")
         return []
 
     anim = FuncAnimation(fig, update, frames=list(frames), blit=False)

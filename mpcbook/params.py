@@ -210,6 +210,10 @@ class MPCParams:
     initial_schedule : {"frozen", "reference"}
         LPVMPC: the schedule at ``k = 0``: frozen at the initial state (Algorithm 1, line 1) or
         taken from the reference.
+    slip_limit : float
+        Bound on the front and rear slip angles ``|alpha_f|, |alpha_r|`` of eq. (2) along the
+        plan, rad, >= 0; 0 = off (the paper). The LPVMPC's rows are linear once ``vx`` is
+        scheduled; the NMPC's are smooth constraints.
     """
 
     horizon: int = 8  # samples, Sec. IV
@@ -250,6 +254,7 @@ class MPCParams:
     reference_retry: bool = True
     activation_band: float = 1.0  # m
     initial_schedule: str = "frozen"
+    slip_limit: float = 0.0  # rad; 0 = off
 
     def __post_init__(self) -> None:
         if self.omega_max is None and isinstance(self.ts, (int, float)) and not isinstance(self.ts, bool) \
@@ -415,4 +420,5 @@ _RULES: dict[str, Callable[[str, Any], Any]] = {
     "reference_retry": _flag,
     "activation_band": _number(nonnegative=True),
     "initial_schedule": _choice,
+    "slip_limit": _number(nonnegative=True),
 }

@@ -32,7 +32,7 @@ from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import ScenarioError, load_scenario, parse_scenario
 from mpcbook.simulate import run_closed_loop
 
-MOVING = Path(__file__).parent / "scenarios" / "moving"
+MOVING = Path(__file__).parent / "scenarios"
 TS = 0.05
 
 
@@ -266,20 +266,21 @@ def problem_reference(sc):
     return sc.control_problem().reference
 
 
-def _run_nmpc(name):
+def _run(name, kind):
     sc = load_scenario(MOVING / f"{name}.toml")
     problem = sc.control_problem()
-    controller = make_controller("nmpc", problem)
+    controller = make_controller(kind, problem)
     return sc, controller, run_closed_loop(problem, controller, sc.initial_state, sc.steps, scenario=sc.name)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("kind", ["nmpc", "lpvmpc"])
 @pytest.mark.parametrize("name, side", [("overtake-straight", 1), ("overtake-paper-road", 1), ("oncoming", -1)])
-def test_nmpc_drives_the_moving_scenarios_safely(name, side):
-    sc, controller, res = _run_nmpc(name)
+def test_both_controllers_drive_the_moving_scenarios_safely(name, side, kind):
+    sc, controller, res = _run(name, kind)
     s = res.summary
     ob = sc.obstacles[0]
-    assert controller.sides == (side,)
+    assert (controller.sides if kind == "nmpc" else controller.algorithm.sides) == (side,)
     assert s["steps"] == sc.steps and not res.terminated and not res.interrupted
     assert s["failures"] == 0 and set(res.status) <= {"optimal", "optimal_inaccurate"}
     # clearance >= 0 re-derived from the states and the moving centre with scipy's integrator
@@ -300,15 +301,46 @@ def test_nmpc_drives_the_moving_scenarios_safely(name, side):
 
 
 @pytest.mark.slow
-def test_an_nmpc_that_ignores_the_motion_hits_the_slower_car():
+@pytest.mark.parametrize("kind", ["nmpc", "lpvmpc"])
+def test_a_controller_that_ignores_the_motion_hits_the_slower_car(kind):
     """The same run with the obstacle frozen at its start in the controller's problem: the car
     swerves around where the slower car was and then drives into it."""
     sc = load_scenario(MOVING / "overtake-straight.toml")
     moving = sc.obstacles[0]
     frozen = dataclasses.replace(sc.control_problem(), obstacles=(dataclasses.replace(moving, vx=0.0, vy=0.0),))
-    res = run_closed_loop(frozen, NMPC(frozen), sc.initial_state, sc.steps)
+    res = run_closed_loop(frozen, make_controller(kind, frozen), sc.initial_state, sc.steps)
     path, times = dense_path(res.states, res.inputs, sc.mpc.ts), dense_times(res.states, res.inputs, sc.mpc.ts)
     assert path_clearance(path[:, :2], [moving], times)[0] < -0.5
+
+
+def test_lpvmpc_rows_sit_at_the_predicted_centres_with_the_relative_chord_margin():
+    """Eq. (8) for a moving obstacle, by geometry: every active row of step i is a line at distance
+    R = r + safety + chord margin from the centre predicted for t_k + i ts (the chord of one sample of
+    travel relative to the obstacle), facing the free side (path margin off: nothing else moves it)."""
+    sc = load_scenario(MOVING / "overtake-straight.toml")
+    problem = sc.control_problem(sc.mpc.with_(path_margin=False))
+    ob, ts, N = sc.obstacles[0], sc.mpc.ts, sc.mpc.horizon
+    res = run_closed_loop(problem, make_controller("lpvmpc", problem), sc.initial_state, 115)
+    replay = make_controller("lpvmpc", problem)
+    side = replay.algorithm.sides[0]
+    r = ob.radius + sc.mpc.safety_margin
+    checked = 0
+    for k in range(115):
+        replay.step(k, res.states[k], res.inputs[k - 1] if k else np.zeros(2))
+        qp = replay.last_qp
+        for i in np.flatnonzero(qp.obs_active[0]):
+            vx, psi = qp.schedule[min(i + 1, N - 1), 0], qp.schedule[min(i + 1, N - 1), 3]
+            rel = math.hypot(vx * math.cos(psi) - ob.vx, vx * math.sin(psi) - ob.vy) * ts
+            R = math.sqrt(r**2 + rel**2 / 4)  # r + chord margin
+            a, b = qp.obs_a[0, i], qp.obs_b[0, i]
+            c = qp.obs_c[0, i] + a * qp.origin[0] + b * qp.origin[1]  # back to the map's frame
+            cx, cy = ob.center_at((k + i + 1) * ts)
+            assert math.hypot(a, b) == pytest.approx(1.0, abs=1e-12)
+            assert c - (a * cx + b * cy) == pytest.approx(R, abs=1e-9)
+            psi_ref = problem.window(k)[i + 1, 4]
+            assert side * (-math.sin(psi_ref) * a + math.cos(psi_ref) * b) > 0.0  # towards the free side
+            checked += 1
+    assert checked >= 5
 
 
 # ---------------------------------------------------------------- figures

@@ -66,6 +66,14 @@ on one would make the soft QP swerve at the steering limit for nothing. Its rows
 at the obstacle: stay behind the disc. They are switched on for every step as soon as either
 rule fires for any step, so the QP brakes in a straight line. An inactive row is
 ``0 X + 0 Y >= -1`` (always true), so the structure of the QP never changes.
+
+**A moving obstacle** (constant velocity ``v_o``) is taken where it will be: the rows of step
+``i`` use its centre at ``t_k + i ts``; the free side, the blocked-road test and the road
+direction of the rear tangent are taken where the car meets it
+(:func:`mpcbook.constraints.meeting_point`); the chord margin and the activation band use one
+sample of travel *relative* to it, ``|v_x (cos psi, sin psi) - v_o| ts`` at the schedule, the
+chord of the relative path ``p - c`` (the centre moves linearly within a sample, so the path's
+deviation from that chord is the car's own). For a static obstacle all of this is the rule above.
 """
 
 from __future__ import annotations
@@ -77,7 +85,7 @@ from typing import Any
 import numpy as np
 
 from ..arrays import NUMPY, namespace
-from ..constraints import free_side, side_gaps, tangent_rows
+from ..constraints import free_side, meeting_point, side_gaps, tangent_rows
 from ..lpv import assemble, discrete_matrices, discretize
 from ..model import euler_step, plant_step, rhs
 from ..prediction import model_entries
@@ -270,13 +278,12 @@ class Algorithm1:
         self.obstacle_rows = obstacle_rows
         self.layout = QPLayout.from_problem(problem)
         self.margin = float(mpc.safety_margin)
-        self.sides = tuple(free_side(ob, problem.reference, problem.width_right, problem.width_left, self.margin)
-                           for ob in problem.obstacles)
-        #: per obstacle: None, or the road direction (unit vector) at a blocking obstacle
+        road = (problem.reference, problem.width_right, problem.width_left, self.margin)
+        self.sides = tuple(free_side(ob, *road, ts=mpc.ts) for ob in problem.obstacles)
+        #: per obstacle: None, or the road direction (unit vector) where the car meets a blocking obstacle
         self.blocked: tuple[np.ndarray | None, ...] = tuple(
-            _road_direction(ob, problem.reference)
-            if max(side_gaps(ob, problem.reference, problem.width_right, problem.width_left, self.margin)) < 0.0
-            else None for ob in problem.obstacles)
+            _road_direction(ob, problem.reference, mpc.ts) if max(side_gaps(ob, *road, ts=mpc.ts)) < 0.0 else None
+            for ob in problem.obstacles)
         self.scene = self._scene()
         self.reset()
         self.kernel = None
@@ -371,7 +378,9 @@ class Algorithm1:
         nr = cos_r * z_ref[1:, 1] - sin_r * z_ref[1:, 0]
         road = (-sin_r, cos_r, nr + width_left, nr - width_right)
         # obstacle rows of eq. (8), steps 1..N (module notes)
-        step_length = xp.concat([vx[1:], vx[-1:]]) * ts  # one sample of travel at the scheduled speed
+        # one sample of travel at the scheduled speed and heading, steps 1..N; against a moving obstacle
+        # the travel relative to it (the chords of the relative path p - c; the centre moves linearly)
+        vx_s, psi_s = xp.concat([vx[1:], vx[-1:]]), xp.concat([psi[1:], psi[-1:]])
         steps = np.arange(1, N + 1) * ts
         X_ref, Y_ref, psi_ref = z_ref[1:, 0], z_ref[1:, 1], z_ref[1:, 4]
         # how far the continuous path leaves the predicted chord within a sample, steps 1..N (path margin)
@@ -386,6 +395,9 @@ class Algorithm1:
             x_o, y_o, vx_o, vy_o, radius, side, blocked, t_x, t_y = (scene[6 + _OBSTACLE * j + i]
                                                                        for i in range(_OBSTACLE))
             cx, cy = x_o + vx_o * (t + steps), y_o + vy_o * (t + steps)  # the centre at each step
+            # |v_car - v_obs| ts with v_car = vx (cos psi, sin psi); exactly vx ts for a static obstacle
+            step_length = xp.sqrt(vx_s**2 - 2.0 * vx_s * (vx_o * xp.cos(psi_s) + vy_o * xp.sin(psi_s))
+                                  + (vx_o**2 + vy_o**2)) * ts
             disc = radius + self.margin  # the disc as the scenario gives it
             margin = self.margin + (chord_margin(disc, step_length) if mpc.sampling_margin else 0.0 * step_length)
             on = xp.sqrt((X_ref - cx) ** 2 + (Y_ref - cy) ** 2) < disc  # rule 1 (the paper)
@@ -599,7 +611,8 @@ def _step_matrix(entries: dict, shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
-def _road_direction(obstacle, reference: np.ndarray) -> np.ndarray:
-    """Unit road direction at the reference point nearest to the obstacle's centre."""
-    i = int(np.argmin(np.hypot(reference[:, 0] - obstacle.x, reference[:, 1] - obstacle.y)))
+def _road_direction(obstacle, reference: np.ndarray, ts: float) -> np.ndarray:
+    """Unit road direction where the car meets the obstacle (:func:`mpcbook.constraints.meeting_point`:
+    the reference point nearest to a static obstacle's centre)."""
+    i, _ = meeting_point(obstacle, reference, ts)
     return np.array([math.cos(reference[i, 4]), math.sin(reference[i, 4])])

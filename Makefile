@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: reproduce test lint book chapters bench clean setup
+.PHONY: reproduce test lint book chapters bench clean setup mutation
 
 setup: $(STAMP)
 
@@ -33,6 +33,16 @@ book: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/mpcbook bench
+
+# mutation testing (docs/mutation.md): MODULE=mpcbook/x.py for one module, else every module
+# of tools/mutation.toml; the scores go to build/mutation/report.md. Not part of `make test`.
+MUTATION_STAMP := $(VENV)/.mutation-installed
+$(MUTATION_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[mutation]"
+	touch $(MUTATION_STAMP)
+
+mutation: $(MUTATION_STAMP)
+	$(BIN)/python tools/mutation.py $(MODULE)
 
 lint: $(STAMP)
 	$(BIN)/ruff check mpcbook tests $(wildcard chapters)

@@ -1,0 +1,334 @@
+"""Mutation testing of mpcbook's core modules with mutmut 3 (docs/mutation.md).
+
+Usage (from the repository root, with the ``mutation`` extra installed; ``make mutation`` does both)::
+
+    python tools/mutation.py                        # every module of tools/mutation.toml, one by one
+    python tools/mutation.py mpcbook/metrics.py     # one module
+    python tools/mutation.py mpcbook/metrics.py --survivors   # re-test only the last run's survivors
+
+Each module is mutated on its own, in a scratch copy of the package and the tests under
+``build/mutation/<module>/`` (mutmut's ``mutants/`` folder lives there), with the test files the
+table ``tools/mutation.toml`` lists for it. Afterwards it prints ``mutation score: K/M killed`` and
+the surviving mutants (function, the line before and after the change), and writes the figures of
+every module run so far to ``build/mutation/report.json`` and ``build/mutation/report.md``.
+
+Equivalent mutants (changes no test can detect) are listed, each with a one-line reason, in
+``tools/mutation-equivalents.toml``; they are matched by module, function and the changed
+lines (not by mutmut's mutant number, which moves when the code changes) and excluded from
+``M``. A timeout counts as killed (the tests did not pass); a mutant no selected test reaches
+counts as a survivor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE = ROOT / "tools" / "mutation.toml"
+EQUIVALENTS = ROOT / "tools" / "mutation-equivalents.toml"
+BUILD = ROOT / "build" / "mutation"
+
+#: mutmut's verdicts, grouped: detected, not detected, not run (neither counted).
+KILLED = ("killed", "timeout", "segfault")
+SURVIVED = ("survived", "no tests", "suspicious", "not checked", "check was interrupted by user")
+
+
+class UsageError(Exception):
+    """A wrong module name or a broken table: one line, exit code 2."""
+
+
+@dataclass
+class Mutant:
+    """One mutant that was not killed: where it is and what it changes."""
+
+    name: str
+    function: str
+    status: str
+    before: str
+    after: str
+    reason: str | None = None  # set for a listed equivalent
+
+
+@dataclass
+class ModuleReport:
+    """The figures of one module's run."""
+
+    module: str
+    tests: list[str]
+    total: int = 0
+    killed: int = 0
+    survived: list[Mutant] = field(default_factory=list)
+    equivalent: list[Mutant] = field(default_factory=list)
+    stale_equivalents: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    load_before: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    load_after: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mutmut_exit_code: int = 0
+    partial: bool = False  # only the last run's survivors were run again (--survivors)
+    source_sha256: str = ""
+
+    @property
+    def counted(self) -> int:
+        return self.killed + len(self.survived)
+
+    @property
+    def score(self) -> float:
+        return self.killed / self.counted if self.counted else 1.0
+
+
+def load_table(path: Path = TABLE) -> tuple[dict[str, list[str]], list[str]]:
+    """``({module: [test files]}, pytest_args)`` from ``tools/mutation.toml``."""
+    doc = tomllib.loads(path.read_text())
+    modules = doc.get("modules", {})
+    if not modules:
+        raise UsageError(f"{path}: [modules]: no module listed")
+    for module, tests in modules.items():
+        if not (ROOT / module).is_file():
+            raise UsageError(f"{path}: modules.{module!r}: no such file")
+        for test in tests:
+            if not (ROOT / test).is_file():
+                raise UsageError(f"{path}: modules.{module!r}: no such test file {test!r}")
+    return modules, list(doc.get("settings", {}).get("pytest_args", []))
+
+
+def load_equivalents(path: Path = EQUIVALENTS) -> list[dict]:
+    """The listed equivalent mutants: ``module``, ``function``, ``before``, ``after``, ``reason``."""
+    if not path.exists():
+        return []
+    entries = tomllib.loads(path.read_text()).get("equivalent", [])
+    for i, entry in enumerate(entries):
+        missing = {"module", "function", "before", "after", "reason"} - set(entry)
+        if missing:
+            raise UsageError(f"{path}: equivalent[{i}]: missing {', '.join(sorted(missing))}")
+    return entries
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _slug(module: str) -> str:
+    return module.removeprefix("mpcbook/").removesuffix(".py").replace("/", "_")
+
+
+def _function_name(mutant: str) -> str:
+    """``mpcbook.controllers.nmpc.xǁNMPCǁstep__mutmut_3`` -> ``NMPC.step``."""
+    mangled = mutant.partition("__mutmut_")[0].rpartition(".")[2]
+    if "ǁ" in mangled:
+        _, cls, func = mangled.split("ǁ")
+        return f"{cls}.{func}"
+    return mangled.removeprefix("x_")
+
+
+def _changed_lines(diff: str) -> tuple[str, str]:
+    """The removed and the added lines of a unified diff, stripped, one per line."""
+    lines = diff.splitlines()
+    before = [line[1:].strip() for line in lines if line.startswith("-") and not line.startswith("---")]
+    after = [line[1:].strip() for line in lines if line.startswith("+") and not line.startswith("+++")]
+    return "\n".join(before), "\n".join(after)
+
+
+def _prepare(work: Path, module: str, tests: list[str], pytest_args: list[str]) -> None:
+    """A scratch copy of the package and the tests, with mutmut's settings for this module."""
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis")
+    shutil.copytree(ROOT / "mpcbook", work / "mpcbook", ignore=ignore)
+    shutil.copytree(ROOT / "tests", work / "tests", ignore=ignore)
+    settings = {
+        "source_paths": ["mpcbook"],
+        "only_mutate": [module],
+        "pytest_add_cli_args_test_selection": tests,
+        "pytest_add_cli_args": pytest_args,
+        # the workers fork from a server that only collected the tests: no cache filled by
+        # another test's run (CasADi functions, lru_cache) leaks into a mutant's run
+        "process_isolation": "forkserver",
+        "use_git_change_detection": False,
+    }
+    lines = ["", "[tool.mutmut]"] + [f"{key} = {json.dumps(value)}" for key, value in settings.items()]
+    (work / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text() + "\n".join(lines) + "\n")
+
+
+def _run_mutmut(work: Path, names: list[str], workers: int) -> int:
+    mutmut = Path(sys.executable).with_name("mutmut")
+    if not mutmut.exists():
+        raise UsageError("mutmut is not installed: `make mutation` installs it (the `mutation` extra)")
+    env = dict(os.environ, MPLBACKEND="Agg", MPCBOOK_QUICK="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    cmd = [str(mutmut), "run", "--max-children", str(workers), *names]
+    return subprocess.run(cmd, cwd=work, env=env).returncode
+
+
+def _verdicts(work: Path, module: str) -> dict[str, str]:
+    """mutmut's verdict of every mutant of ``module``: ``{mutant name: status}``."""
+    from mutmut.stats import status_by_exit_code
+
+    meta = json.loads((work / "mutants" / f"{module}.meta").read_text())
+    return {name: status_by_exit_code[code] for name, code in meta["exit_code_by_key"].items()}
+
+
+def _diff(work: Path, module: str, name: str) -> str:
+    from mutmut.configuration import reset_config
+    from mutmut.mutation.diff_apply import get_diff_for_mutant
+
+    here = Path.cwd()
+    os.chdir(work)
+    try:
+        reset_config()
+        return get_diff_for_mutant(name, path=module)
+    finally:
+        os.chdir(here)
+
+
+def _match(mutant: Mutant, module: str, equivalents: list[dict]) -> dict | None:
+    for entry in equivalents:
+        if (entry["module"], entry["function"]) == (module, mutant.function) and (
+                entry["before"].strip(), entry["after"].strip()) == (mutant.before, mutant.after):
+            return entry
+    return None
+
+
+def mutate_module(module: str, tests: list[str], pytest_args: list[str], equivalents: list[dict],
+                  workers: int, names: list[str] | None = None) -> ModuleReport:
+    """Mutate one module, run its tests against every mutant (or ``names``), classify the rest."""
+    report = ModuleReport(module=module, tests=tests, partial=names is not None,
+                          load_before=os.getloadavg(), source_sha256=_sha256(ROOT / module))
+    work = BUILD / _slug(module)
+    t0 = time.perf_counter()
+    _prepare(work, module, tests, pytest_args)
+    report.mutmut_exit_code = _run_mutmut(work, names or [], workers)
+    report.seconds = time.perf_counter() - t0
+    report.load_after = os.getloadavg()
+    verdicts = _verdicts(work, module)
+    if names is not None:
+        verdicts = {n: s for n, s in verdicts.items() if n in names}
+    report.total = len(verdicts)
+    matched: set[int] = set()
+    for name, status in sorted(verdicts.items(), key=lambda item: _sort_key(item[0])):
+        if status in KILLED:
+            report.killed += 1
+            continue
+        if status not in SURVIVED:  # skipped by a pragma or a type checker: not counted
+            continue
+        before, after = _changed_lines(_diff(work, module, name))
+        mutant = Mutant(name=name, function=_function_name(name), status=status, before=before, after=after)
+        entry = _match(mutant, module, equivalents)
+        if entry is not None:
+            mutant.reason = entry["reason"]
+            matched.add(id(entry))
+            report.equivalent.append(mutant)
+        else:
+            report.survived.append(mutant)
+    if names is None:
+        report.stale_equivalents = [f"{e['function']}: {e['before']} -> {e['after']}" for e in equivalents
+                                    if e["module"] == module and id(e) not in matched]
+    return report
+
+
+def _sort_key(name: str) -> tuple[str, int]:
+    head, _, number = name.rpartition("__mutmut_")
+    return head, int(number) if number.isdigit() else 0
+
+
+def print_report(report: ModuleReport) -> None:
+    """The module's score, its survivors and its equivalents, on stdout."""
+    print()
+    print(f"== {report.module} (tests: {', '.join(report.tests)})")
+    print(f"mutation score: {report.killed}/{report.counted} killed ({100 * report.score:.1f} %)"
+          f"{' [survivors re-tested only]' if report.partial else ''}; {len(report.equivalent)} equivalent"
+          f" excluded; {report.total} mutants; {report.seconds:.0f} s (load {report.load_before[0]:.1f}"
+          f" -> {report.load_after[0]:.1f} on {os.cpu_count()} cores)")
+    for title, mutants in (("survivors", report.survived), ("equivalent (not counted)", report.equivalent)):
+        if mutants:
+            print(f"{title}:")
+        for m in mutants:
+            print(f"  {m.name.rpartition('.')[2]} [{m.status}] {m.function}")
+            print(f"      - {m.before.replace(chr(10), ' / ')}")
+            print(f"      + {m.after.replace(chr(10), ' / ')}")
+            if m.reason:
+                print(f"      equivalent: {m.reason}")
+    for stale in report.stale_equivalents:
+        print(f"  note: listed equivalent no longer found (killed or code changed): {stale}")
+    if report.mutmut_exit_code:
+        print(f"  mutmut exited with code {report.mutmut_exit_code}: the figures above may be incomplete")
+
+
+def write_reports(reports: list[ModuleReport]) -> None:
+    """Merge this run's modules into ``build/mutation/report.json`` and rewrite ``report.md``."""
+    BUILD.mkdir(parents=True, exist_ok=True)
+    path = BUILD / "report.json"
+    doc = json.loads(path.read_text()) if path.exists() else {"modules": {}}
+    doc["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+    for r in reports:
+        row = asdict(r)
+        row.update(score=r.score, counted=r.counted)
+        doc["modules"][r.module] = row
+    path.write_text(json.dumps(doc, indent=1))
+    lines = ["# Mutation scores (tools/mutation.py)", "",
+             "| module | killed / counted | score | equivalent | survivors | time | load (1 min) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for module, r in sorted(doc["modules"].items()):
+        survivors = ", ".join(f"{m['function']}" for m in r["survived"]) or "none"
+        lines.append(f"| {module} | {r['killed']}/{r['counted']} | {100 * r['score']:.1f} % | {len(r['equivalent'])}"
+                     f" | {survivors} | {r['seconds']:.0f} s | {r['load_before'][0]:.1f}-{r['load_after'][0]:.1f} |")
+    (BUILD / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: parse the arguments, run the modules one by one, print and write the report."""
+    parser = argparse.ArgumentParser(description="mutation testing of mpcbook's core modules (mutmut 3)")
+    parser.add_argument("modules", nargs="*", help="module paths as in tools/mutation.toml (default: all)")
+    parser.add_argument("--survivors", action="store_true",
+                        help="re-test only the survivors of the module's last run (after adding tests)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="mutants tested at once")
+    args = parser.parse_args(argv)
+    try:
+        table, pytest_args = load_table()
+        equivalents = load_equivalents()
+        unknown = [m for m in args.modules if m not in table]
+        if unknown:
+            raise UsageError(f"{TABLE}: modules: {', '.join(unknown)} not listed (known: {', '.join(table)})")
+        reports = []
+        for module in args.modules or list(table):
+            names = None
+            if args.survivors:
+                previous = json.loads((BUILD / "report.json").read_text())["modules"].get(module, {})
+                names = [m["name"] for m in previous.get("survived", [])]
+                if not names:
+                    print(f"{module}: no survivors recorded; run it without --survivors first")
+                    continue
+                if previous["source_sha256"] != _sha256(ROOT / module):
+                    raise UsageError(f"{module}: changed since its last run; run it without --survivors")
+            report = mutate_module(module, table[module], pytest_args, equivalents, args.workers, names)
+            if args.survivors:  # the mutants killed before stay killed: the code is the same
+                report.killed += previous["killed"]
+                report.total = previous["total"]
+                report.equivalent += [Mutant(**m) for m in previous["equivalent"]]
+            print_report(report)
+            write_reports([report])
+            reports.append(report)
+    except UsageError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if len(reports) > 1:
+        print("\nmodule                               killed/counted   score  equivalent  time")
+        for r in reports:
+            print(f"{r.module:<36} {r.killed:>6}/{r.counted:<7} {100 * r.score:6.1f} % {len(r.equivalent):>6}"
+                  f"  {r.seconds:6.0f} s")
+        print(f"wrote {BUILD / 'report.md'} and report.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,6 +1,8 @@
 """The closed loop and result.json (CONTRACT.md), with simple test-double controllers."""
 
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -9,7 +11,7 @@ from scipy.integrate import solve_ivp
 from mpcbook.constraints import Obstacle, lateral_error
 from mpcbook.controllers.base import ControlProblem, ControlStep
 from mpcbook.metrics import dense_path, path_clearance, polyline_violation
-from mpcbook.model import dynamics
+from mpcbook.model import dynamics, plant_step
 from mpcbook.params import MPCParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.simulate import run_closed_loop
@@ -45,23 +47,52 @@ def _problem(obstacles=()):
                           obstacles=tuple(obstacles), mpc=MPCParams())
 
 
+RESULT_KEYS = {"scenario", "controller", "solver", "ts", "horizon", "obstacles", "road", "time", "states", "inputs",
+               "reference", "solve_time_s", "status", "summary", "interrupted", "settings", "plans"}
+SUMMARY_KEYS = {"steps", "failures", "collision", "min_clearance_m", "max_road_violation_m", "rms_position_error_m",
+                "solve_time_s", "clearance_per_obstacle_m", "status_counts", "max_road_violation_path_m", "steering"}
+
+
 def test_result_layout_and_replay(tmp_path):
     problem = _problem([Obstacle(30.0, 4.0, 0.5)])
     z0 = np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
     res = run_closed_loop(problem, PurePursuit(problem), z0, 60, scenario="t")
     path = res.to_json(tmp_path / "r" / "result.json")
     d = json.loads(path.read_text())
+    assert set(d) == RESULT_KEYS and set(d["summary"]) == SUMMARY_KEYS
     K = d["summary"]["steps"]
-    assert K == 60
+    assert K == 60 and d["summary"]["failures"] == 0 and d["status"] == ["optimal"] * K
     assert len(d["states"]) == K + 1 and len(d["reference"]) == K + 1 and len(d["time"]) == K + 1
     assert len(d["inputs"]) == K and len(d["status"]) == K and len(d["solve_time_s"]) == K
-    for key in ("scenario", "controller", "solver", "ts", "horizon", "obstacles", "summary"):
-        assert key in d
-    for key in ("steps", "failures", "collision", "min_clearance_m", "max_road_violation_m",
-                "rms_position_error_m", "solve_time_s"):
-        assert key in d["summary"]
+    assert (d["scenario"], d["controller"], d["solver"], d["ts"], d["horizon"]) == ("t", "pursuit", "none", 0.05, 8)
+    assert d["obstacles"] == [{"x": 30.0, "y": 4.0, "radius": 0.5}] and d["interrupted"] is False
+    assert d["road"] == {"width_right": 2.0, "width_left": 2.0}
+    np.testing.assert_allclose(d["time"], 0.05 * np.arange(K + 1), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(d["reference"], problem.reference[: K + 1])
+    assert d["states"][0] == z0.tolist()
+    # the summary's solve times are those of the steps: min, max, middle value and mean recomputed here
+    t = sorted(d["solve_time_s"])
+    assert d["summary"]["solve_time_s"] == {"mean": pytest.approx(sum(t) / K, rel=1e-12),
+                                            "median": pytest.approx((t[K // 2 - 1] + t[K // 2]) / 2, rel=1e-12),
+                                            "min": t[0], "max": t[-1]}
+    assert all(x > 0 for x in t)
+    # each step's plan: the controller's predicted (X, Y), N + 1 rows (the test double predicts standing still)
+    assert len(d["plans"]) == K
+    for k, plan in enumerate(d["plans"]):
+        assert np.array(plan).shape == (9, 2) and plan == [d["states"][k][:2]] * 9
+    # every controller setting of the run, with the box actually used
+    m = problem.mpc
+    assert d["settings"]["horizon"] == 8 and d["settings"]["ts"] == 0.05
+    assert d["settings"]["Q"] == list(m.Q) and d["settings"]["delta_max"] == m.delta_max
+    assert d["settings"]["position_bounds"] == [None, None, None, None]  # +-inf has no JSON form: null
+    # the steering figures of the applied inputs
+    U = np.array(d["inputs"])
+    steering = d["summary"]["steering"]
+    assert steering["peak_abs_delta_rad"] == pytest.approx(np.abs(U[:, 0]).max(), rel=1e-15)
+    assert steering["delta_limit_steps"] == int(np.sum(np.abs(U[:, 0]) >= m.delta_max - 1e-6))
+    assert steering["accel_limit_steps"] == int(np.sum((U[:, 1] <= m.a_min + 1e-6) | (U[:, 1] >= m.a_max - 1e-6)))
     # replaying the inputs with an independent accurate ODE solver reproduces the states
-    S, U = np.array(d["states"]), np.array(d["inputs"])
+    S = np.array(d["states"])
     z = S[0]
     for k, u in enumerate(U):
         z = solve_ivp(lambda t, x, u=u: dynamics(x, u), (0, d["ts"]), z, method="DOP853",
@@ -129,12 +160,131 @@ def test_controller_exception_is_recorded_and_handled():
     assert res.inputs[3][1] == pytest.approx(max(-6.0, res.inputs[2][1] - 1.5))
 
 
-def test_interrupt_keeps_completed_steps(tmp_path):
+class CtrlC(PurePursuit):
+    """Presses Ctrl-C (a real SIGINT to this process) ``presses`` times while computing step ``at``."""
+
+    def __init__(self, problem, at, presses=1):
+        super().__init__(problem)
+        self.at, self.presses = at, presses
+
+    def step(self, k, z, u_prev):
+        if k == self.at:
+            for _ in range(self.presses):
+                os.kill(os.getpid(), signal.SIGINT)
+        return super().step(k, z, u_prev)
+
+
+def test_ctrl_c_finishes_the_current_step_and_keeps_every_completed_one(tmp_path):
+    problem = _problem()
+    before = signal.getsignal(signal.SIGINT)
+    res = run_closed_loop(problem, CtrlC(problem, at=7), np.array([0, 0, 10.0, 0, 0, 0]), 30)
+    # the step during which Ctrl-C came is completed and kept, then the loop stops
+    assert res.interrupted and res.summary["steps"] == 8 and len(res.states) == 9 and len(res.status) == 8
+    assert signal.getsignal(signal.SIGINT) is before  # the loop's own handler is removed again
+    d = json.loads(res.to_json(tmp_path / "result.json").read_text())
+    assert d["interrupted"] is True and len(d["inputs"]) == 8 and len(d["states"]) == 9
+
+
+def test_a_second_ctrl_c_stops_at_once_and_keeps_the_steps_before():
+    problem = _problem()
+    before = signal.getsignal(signal.SIGINT)
+    res = run_closed_loop(problem, CtrlC(problem, at=5, presses=2), np.array([0, 0, 10.0, 0, 0, 0]), 30)
+    # the second press interrupts step 5 itself: steps 0-4 are kept, consistent
+    assert res.interrupted and res.summary["steps"] == 5 and len(res.states) == 6 and len(res.inputs) == 5
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_keyboard_interrupt_from_the_controller_keeps_completed_steps(tmp_path):
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, interrupt_at=7), np.array([0, 0, 10.0, 0, 0, 0]), 30)
     assert res.interrupted and res.summary["steps"] == 7 and len(res.states) == 8
     d = json.loads(res.to_json(tmp_path / "result.json").read_text())
     assert d["interrupted"] is True and len(d["inputs"]) == 7
+
+
+class NaNAt(PurePursuit):
+    """Returns a NaN steering angle at the given steps."""
+
+    def __init__(self, problem, at):
+        super().__init__(problem)
+        self.at = set(at)
+
+    def step(self, k, z, u_prev):
+        out = super().step(k, z, u_prev)
+        if k in self.at:
+            out.u = np.array([np.nan, out.u[1]])
+        return out
+
+
+def test_a_non_finite_input_never_reaches_the_plant():
+    problem = _problem()
+    seen = []
+
+    def plant(z, u, ts, params):
+        seen.append(np.array(u, dtype=float))
+        return plant_step(z, u, ts, params)
+
+    res = run_closed_loop(problem, NaNAt(problem, {4}), np.array([0, 0, 10.0, 0, 0, 0]), 8, plant=plant)
+    assert all(np.all(np.isfinite(u)) for u in seen) and len(seen) == 8
+    assert res.status[4] == "solver_error" and res.status.count("solver_error") == 1
+    assert "non-finite" in res.infos[4]["exception"]
+    # the emergency input: the steering of step 3 kept, braking by the rate limit
+    assert res.inputs[4][0] == res.inputs[3][0]
+    assert res.inputs[4][1] == pytest.approx(max(problem.mpc.a_min, res.inputs[3][1] - problem.mpc.da_max))
+    np.testing.assert_array_equal(np.array(seen), res.inputs)
+
+
+def test_checkpoint_holds_the_completed_steps_during_the_run(tmp_path):
+    problem = _problem()
+    ckpt = tmp_path / "out" / "result.json"
+    read = {}
+
+    class Reader(PurePursuit):
+        def step(self, k, z, u_prev):
+            if k in (49, 50, 99, 101):  # the checkpoint is written after steps 49 and 99
+                read[k] = json.loads(ckpt.read_text()) if ckpt.exists() else None
+            return super().step(k, z, u_prev)
+
+    res = run_closed_loop(problem, Reader(problem), np.array([0, 0, 10.0, 0, 0, 0]), 105, checkpoint=ckpt)
+    assert read[49] is None  # nothing before 50 steps
+    assert read[50]["summary"]["steps"] == 50 and len(read[50]["states"]) == 51
+    assert read[99]["summary"]["steps"] == 50 and read[101]["summary"]["steps"] == 100
+    np.testing.assert_array_equal(read[101]["states"], res.states[:101])  # the same data, not a copy of it
+    assert json.loads(ckpt.read_text()) == json.loads(json.dumps(res.to_dict()))  # final write at the end
+    assert not ckpt.with_suffix(".json.tmp").exists()  # written atomically
+
+
+def test_checkpoint_survives_a_crash_of_the_plant(tmp_path):
+    """An internal error ends the run, but the steps up to the last checkpoint are on disk."""
+    problem = _problem()
+    ckpt = tmp_path / "result.json"
+
+    def plant(z, u, ts, params):
+        if z[0] > 35.0:
+            raise RuntimeError("plant crashed")
+        return plant_step(z, u, ts, params)
+
+    with pytest.raises(RuntimeError, match="plant crashed"):
+        run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 100, plant=plant,
+                        checkpoint=ckpt)
+    d = json.loads(ckpt.read_text())
+    assert d["summary"]["steps"] == 50 and d["interrupted"] is False
+
+
+def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 5)
+    res.summary["rms_position_error_m"] = float("nan")
+    res.solve_time_s[2] = float("inf")
+    res.infos[1]["solver_time_s"] = np.float64("nan")
+    text = res.to_json(tmp_path / "result.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    d = json.loads(text)
+    assert d["obstacles"] == [] and d["summary"]["min_clearance_m"] is None and d["summary"]["collision"] is False
+    assert d["summary"]["clearance_per_obstacle_m"] == []
+    assert d["summary"]["rms_position_error_m"] is None and d["solve_time_s"][2] is None
+    assert d["solver_own_time_s"] == [None] * 5  # the test double reports no solver time; the NaN one is null too
+    assert d["solve_time_s"][1] == res.solve_time_s[1]
 
 
 def test_plant_leaving_its_domain_ends_the_run_without_nan(tmp_path):

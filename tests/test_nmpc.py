@@ -1,5 +1,7 @@
 """The NMPC of Problem 1 (eq. 11a-e): built once, warm-started, the side chosen, failures handled."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,7 @@ from mpcbook.controllers.base import STATUSES, ControlProblem
 from mpcbook.controllers.nmpc import NMPC, ipopt_status, prediction_substeps
 from mpcbook.lpv import continuous_matrices
 from mpcbook.metrics import dense_path, path_clearance
-from mpcbook.model import euler_step, plant_step
+from mpcbook.model import dynamics, euler_step, plant_step
 from mpcbook.params import MPCParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
@@ -108,6 +110,21 @@ def test_one_solve_satisfies_problem_1():
     # with the sampling margin no predicted chord enters the disc
     seg = path_clearance(Z[:, :2], problem.obstacles)[0]
     assert seg >= -tol
+    # and the sampling margin itself: each sample clears the disc enlarged by half the adjacent chord
+    # and by the path's second-order deviation from the Euler chord, ts^2/2 |acc|, acc from eq. (3)
+    r, centre = obstacle.radius + mpc.safety_margin, obstacle.center
+    dev = []
+    for i in range(N):
+        f = dynamics(Z[i], U[i])
+        acc = math.hypot(U[i, 1], f[3] + Z[i, 5] * Z[i, 2])  # planar acceleration: a and vy_dot + omega vx
+        dev.append(0.5 * mpc.ts**2 * math.sqrt(acc**2 + 5.0**2))  # with the 5 m/s^2 smoothing floor
+    slack = []
+    for i in range(1, N + 1):
+        d2 = float(np.sum((Z[i, :2] - centre) ** 2))
+        slack.append(d2 - np.sum((Z[i, :2] - Z[i - 1, :2]) ** 2) / 4 - (r + dev[i - 1]) ** 2)
+        slack.append(d2 - np.sum((Z[i + 1, :2] - Z[i, :2]) ** 2) / 4 - (r + dev[i]) ** 2 if i < N else d2 - r**2)
+    assert min(slack) >= -1e-6
+    assert min(slack) <= 1e-4  # the margin is what holds the plan off the disc at this step
     # (11e): input box and rate limits, the first against u_prev
     assert np.all(U >= mpc.input_lower - tol) and np.all(U <= mpc.input_upper + tol)
     dU = np.diff(np.vstack([u, U]), axis=0)
@@ -216,6 +233,34 @@ def test_exception_in_the_solver_falls_back_to_the_shifted_plan():
     assert set(statuses) <= set(STATUSES)
 
 
+def test_non_finite_ipopt_result_is_a_solver_error_and_the_plan_is_kept():
+    """IPOPT reports success but hands back NaN: the step is a failure, the shifted plan is applied."""
+    problem = _straight()
+    c = NMPC(problem)
+    z, u = np.array([0.0, 0.0, 12.0, 0.0, 0.0, 0.0]), np.zeros(2)
+    good = c.step(0, z, u)
+    real = c._solve_warm
+
+    class NaNSolve:
+        def __call__(self, *args):
+            out = [np.asarray(v, dtype=float).copy() for v in real(*args)]
+            out[0][3] = np.nan  # one entry of the primal solution
+            return out
+
+        def stats(self):
+            return {"return_status": "Solve_Succeeded", "iter_count": 4}
+
+    c._solve_warm = c._solve_cold = NaNSolve()
+    z1 = plant_step(z, good.u, 0.05)
+    bad = c.step(1, z1, good.u)
+    assert bad.status == "solver_error" and bad.info["return_status"] == "Solve_Succeeded"
+    assert np.all(np.isfinite(bad.u)) and np.all(np.isfinite(bad.predicted_states))
+    lo = np.maximum(problem.mpc.input_lower, good.u - problem.mpc.input_rate)
+    hi = np.minimum(problem.mpc.input_upper, good.u + problem.mpc.input_rate)
+    np.testing.assert_allclose(bad.u, np.clip(good.predicted_inputs[1], lo, hi))
+    assert bad.info["plan_age"] == 1
+
+
 def test_blocked_road_is_infeasible_not_a_crash():
     """A disc wider than the road: IPOPT cannot pass; every step returns an admissible input."""
     problem = _straight(width_right=1.0, width_left=1.0, obstacles=[Obstacle(30.0, 0.0, 3.0)])
@@ -229,6 +274,14 @@ def test_blocked_road_is_infeasible_not_a_crash():
     assert np.all(res.inputs >= mpc.input_lower - 1e-12) and np.all(res.inputs <= mpc.input_upper + 1e-12)
     dU = np.diff(np.vstack([np.zeros(2), res.inputs]), axis=0)
     assert np.all(np.abs(dU) <= mpc.input_rate + 1e-12)
+    # a failed step with the blockage in the horizon brakes as hard as the rate limit allows and
+    # keeps the steering of the last plan; the status stays IPOPT's verdict
+    blocked = [k for k, info in enumerate(res.infos) if info.get("blocked")]
+    assert blocked and all(res.status[k] in ("infeasible", "solver_error") for k in blocked)
+    for k in blocked:
+        assert res.inputs[k][1] == pytest.approx(max(mpc.a_min, res.inputs[k - 1][1] - mpc.da_max), abs=1e-12)
+    assert res.inputs[blocked[-1]][1] == mpc.a_min
+    assert res.states[-1, 2] < res.states[blocked[0], 2] - 0.8 * abs(mpc.a_min) * mpc.ts * (len(blocked) - 4)
 
 
 # ---------------------------------------------------------------- which side (any road)

@@ -125,6 +125,45 @@ def test_tangent_halfspaces_equal_the_scalar_construction_row_by_row(cx, cy, r, 
         tangent_halfspaces(ob, X, Y, psi, 0, margin)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-50, 50, **finite), st.floats(-50, 50, **finite), st.floats(0.1, 5, **finite),
+       st.sampled_from([1, -1]), st.integers(1, 12), st.integers(0, 2**31 - 1))
+def test_tangent_rows_lie_exactly_radius_plus_margin_from_the_centre(cx, cy, r, side, n, seed):
+    """The geometry of eq. (8) measured directly: each row's line is at distance r + margin from the
+    centre (to rounding), its normal is a unit vector pointing away from the disc, within the tilt cap
+    of the free side's road normal, and the line touches the enlarged circle."""
+    rng = np.random.default_rng(seed)
+    ob = Obstacle(cx, cy, r)
+    X, Y = cx + rng.uniform(-3 * r - 5, 3 * r + 5, n), cy + rng.uniform(-3 * r - 5, 3 * r + 5, n)
+    psi, margin = rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n)
+    a, b, c = tangent_halfspaces(ob, X, Y, psi, side, margin)
+    np.testing.assert_allclose(np.hypot(a, b), 1.0, rtol=0, atol=1e-14)
+    # signed distance of the centre to the line a X + b Y = c: exactly -(r + margin), on the unsafe side
+    np.testing.assert_allclose(a * cx + b * cy - c, -(r + margin), rtol=0, atol=1e-12 * (1 + abs(cx) + abs(cy)))
+    tilt = np.arccos(np.clip(side * (-a * np.sin(psi) + b * np.cos(psi)), -1, 1))  # angle to the free normal
+    assert np.all(tilt <= math.radians(60.0) + 1e-9)
+    for i in range(n):
+        hs = tangent_halfspace(ob, X[i], Y[i], psi[i], side, margin[i])
+        assert hs.value(cx, cy) == pytest.approx(-(r + margin[i]), abs=1e-12 * (1 + abs(cx) + abs(cy)))
+        touch = np.array(hs.touch)
+        assert math.hypot(*(touch - ob.center)) == pytest.approx(r + margin[i], rel=1e-12)
+
+
+def test_tangent_on_a_straight_road_by_hand():
+    """Road along +X, disc of radius 1 (+ 0.25 margin) at the origin, pass on the left."""
+    ob = Obstacle(0.0, 0.0, 1.0)
+    beside = tangent_halfspace(ob, 0.0, -0.5, 0.0, +1, margin=0.25)  # reference point level with the centre
+    assert (beside.a, beside.b, beside.c) == pytest.approx((0.0, 1.0, 1.25), abs=1e-15)  # Y >= 1.25
+    assert beside.touch == pytest.approx((0.0, 1.25), abs=1e-15)
+    a, b, c = tangent_halfspaces(ob, np.array([0.0, 0.625, 5.0]), np.zeros(3), np.zeros(3), +1, 0.25)
+    # 0.625 m past the centre: sin(phi) = 0.625 / 1.25 = 1/2, the normal tilted 30 degrees forward
+    np.testing.assert_allclose(a, [0.0, 0.5, math.sin(math.radians(60))], atol=1e-15)
+    np.testing.assert_allclose(b, [1.0, math.cos(math.radians(30)), 0.5], atol=1e-15)
+    np.testing.assert_allclose(c, [1.25, 1.25, 1.25], atol=1e-15)  # the centre is at the origin
+    right = tangent_halfspace(ob, 0.0, 0.5, 0.0, -1)  # pass on the right: -Y >= 1
+    assert (right.a, right.b, right.c) == pytest.approx((0.0, -1.0, 1.0), abs=1e-15)
+
+
 def test_horizon_window_slices_inside_the_road_and_holds_the_last_row_past_it():
     ref = np.arange(60.0).reshape(10, 6)
     for k in range(12):

@@ -10,10 +10,14 @@ What mpcbook chooses (``[controller] brake_for_blockage = true``, the default): 
 reference is **re-timed** before the run. Its points stay on the same polyline, but their
 spacing follows the speed profile
 
-.. math::  v(s) = \\min\\left(v_{ref}(s),\\ \\sqrt{v_{stop}^2 + 2 b\\,(s_{stop} - s)}\\right),
+.. math::  v(s) = \\min\\left(v_{ref}(s),\\ v_b(s_{stop} - s)\\right),
 
-which brakes at ``b = 0.5 |a_min|`` to ``v_stop = vx_min`` (the lower speed bound of
-Table II; the model is singular at ``vx = 0``) at ``s_stop``, a gap ``stop_gap`` before the
+with ``v_b(d)`` the largest speed from which samples that each lose ``b t_s`` (spacing = speed
+times ``t_s``) reach ``v_stop`` within the distance ``d``, ``(v_b^2 - v_{stop}^2) / (2 b) + t_s
+(v_b + v_{stop}) / 2 = d`` (the continuous ``sqrt(v_stop^2 + 2 b d)`` brakes harder than ``b``
+between samples, by ``b t_s / (2 v)`` relative). It brakes at ``b = 0.5 |a_min|`` to
+``v_stop = vx_min`` (the lower speed bound of Table II; the model is singular at ``vx = 0``) at
+``s_stop``, a gap ``stop_gap`` before the
 blocking disc (radius plus safety margin), measured along the road. The reference
 **ends** there, so the run ends with the car creeping towards the stopping point, on the
 road and clear of the obstacle. Both controllers simply track the new reference; the
@@ -105,9 +109,14 @@ def retime_to_stop(x: np.ndarray, y: np.ndarray, ts: float, s_stop: float, v_sto
     v_ref = np.concatenate([np.diff(s) / ts, [np.diff(s)[-1] / ts]])
     s_stop = float(np.clip(s_stop, 0.0, s[-1]))
     pts = [0.0]
+    bt = decel * ts  # speed lost per sample when braking
     while pts[-1] < s_stop - 1e-9:
         here = pts[-1]
-        v_cap = np.sqrt(v_stop**2 + 2.0 * decel * max(s_stop - here, 0.0))
+        # the largest speed from which samples slowing by bt each (spacing = speed * ts) reach v_stop
+        # within the distance left: (v^2 - v_stop^2) / (2 decel) + ts (v + v_stop) / 2 <= s_stop - here.
+        # (The continuous sqrt(v_stop^2 + 2 decel d) would brake harder than decel between samples.)
+        left = max(s_stop - here, 0.0)
+        v_cap = 0.5 * (-bt + np.sqrt(bt**2 + 4.0 * (v_stop**2 - bt * v_stop + 2.0 * decel * left)))
         v = max(min(float(np.interp(here, s, v_ref)), v_cap), v_stop)
         pts.append(min(here + v * ts, s_stop))
     if len(pts) > 2 and pts[-1] - pts[-2] < 0.25 * v_stop * ts:  # no near-coincident last point

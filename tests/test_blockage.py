@@ -37,8 +37,9 @@ def test_retimed_reference_brakes_smoothly_to_the_stop_point():
     assert v.max() <= v0 * np.hypot(1, 0.02) + 1e-9  # never faster than the original reference
     assert np.all(v > 0.2)  # no coincident points
     dv = np.diff(v[:-1]) / ts  # the last interval is the partial one that ends at the stop point
-    assert dv.min() >= -3.0 * 1.1  # the planned deceleration (sampled) is respected
-    assert v[-2] == pytest.approx(1.0, abs=0.35)  # arrives at about v_stop
+    assert dv.min() >= -3.0 - 1e-9  # the planned deceleration, sample to sample, is respected
+    assert np.sum(dv < -3.0 + 1e-6) > 30  # and used: it brakes at exactly 3 m/s^2 from 13 m/s down
+    assert v[-2] == pytest.approx(1.0, abs=3.0 * ts + 1e-9)  # arrives within one sample's braking of v_stop
 
 
 def test_blocked_scenario_is_retimed_and_says_so():

@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
 
 from mpcbook.controllers import make_controller
+from mpcbook.model import dynamics
 from mpcbook.scenario import load_scenario, parse_scenario
 from mpcbook.simulate import run_closed_loop
 
@@ -55,16 +57,38 @@ def test_blocked_road_without_braking_plan_completes_honestly(tmp_path, controll
     assert sc.note is None
     res = _run(sc, controller)
     s = res.summary
-    assert s["steps"] + (1 if res.terminated else 0) >= 1
-    assert s["max_road_violation_m"] <= 1e-3, s  # no panic swerve off the road
+    # every step is recorded: the run goes to the end of the road or says why it stopped
+    K = len(res.inputs)
+    assert s["steps"] == K == len(res.status) == len(res.states) - 1 > 0
+    assert K == sc.steps or (res.terminated and K < sc.steps)
+    # no panic swerve off the road: the lateral error of eq. (4) of each sample, recomputed here
+    ref = res.reference
+    e = -np.sin(ref[:, 4]) * (res.states[:, 0] - ref[:, 0]) + np.cos(ref[:, 4]) * (res.states[:, 1] - ref[:, 1])
+    assert np.all(e <= sc.width_left + 1e-3) and np.all(e >= -sc.width_right - 1e-3)
     # it braked hard once it saw the blockage: the speed fell by several m/s
     assert res.states[:, 2].min() < res.states[0, 2] - 5.0
-    # honest report: a collision is a collision, and the clearance says by how much
-    assert s["collision"] == (s["min_clearance_m"] < 0)
+    # honest report: the clearance of the plant path, integrated here independently between the samples
+    ob = sc.obstacles[0]
+    clearance = _path_clearance_by_ode(res.states, res.inputs, sc.mpc.ts, ob)
+    assert s["min_clearance_m"] == pytest.approx(clearance, abs=1e-4)
+    assert s["collision"] == (clearance < 0)
+    failures = sum(status not in ("optimal", "optimal_inaccurate") for status in res.status)
+    assert s["failures"] == failures
     text = json.dumps(res.to_dict(), allow_nan=False)
     assert "NaN" not in text
-    if s["collision"]:
-        assert s["failures"] > 0 or controller == "lpvmpc"  # the soft LPVMPC pays slack instead
+    if clearance < 0:
+        assert failures > 0 or controller == "lpvmpc"  # the soft LPVMPC pays slack instead
+
+
+def _path_clearance_by_ode(states, inputs, ts, ob):
+    """Distance from the obstacle centre to the plant path minus its radius, m, re-integrated densely."""
+    best = np.hypot(*(states[0, :2] - ob.center))
+    for k, u in enumerate(inputs):
+        sol = solve_ivp(lambda t, x, u=u: dynamics(x, u), (0, ts), states[k], method="DOP853", rtol=1e-10,
+                        atol=1e-10, dense_output=True)
+        xy = sol.sol(np.linspace(0, ts, 101)).T[:, :2]
+        best = min(best, float(np.hypot(xy[:, 0] - ob.x, xy[:, 1] - ob.y).min()))
+    return best - ob.radius
 
 
 @pytest.mark.slow

@@ -109,3 +109,90 @@ def test_suite_files_load():
     assert len(names) >= 7
     for p in SUITE.glob("*.toml"):
         assert load_scenario(p).name == p.stem
+
+
+# ---------------------------------------------------------------- the simulate command, in process
+def _straight_file(tmp_path, speed, spacing, **controller):
+    s = spacing * np.arange(80)
+    lines = ['name = "straight"', "[road]", f"x = {s.tolist()}", f"y = {[0.0] * len(s)}", "width_right = 2.0",
+             "width_left = 2.0", "[initial]", f"state = [0.0, 0.0, {speed}, 0.0, 0.0, 0.0]", "[controller]"]
+    lines += [f"{k} = {json.dumps(v)}" for k, v in controller.items()]
+    path = tmp_path / "straight.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_simulate_with_clarabel_end_to_end(tmp_path, capsys):
+    from mpcbook.cli import main
+
+    runs = {}
+    for solver in ("clarabel", "osqp"):
+        assert main(["simulate", "paper-rt", "--controller", "lpvmpc", "--solver", solver, "--steps", "4",
+                     "--quiet", "--out", str(tmp_path / solver)]) == 0
+        runs[solver] = json.loads((tmp_path / solver / "result.json").read_text())
+    out = capsys.readouterr()
+    d = runs["clarabel"]
+    assert d["solver"] == "clarabel" and d["controller"] == "lpvmpc" and d["summary"]["steps"] == 4
+    assert d["status"] == ["optimal"] * 4 and d["summary"]["min_clearance_m"] is None
+    # two solvers, one QP: the same inputs
+    np.testing.assert_allclose(d["inputs"], runs["osqp"]["inputs"], atol=1e-4)
+    assert "paper-rt / lpvmpc (clarabel): 4 steps, 0 failed, collision: no" in out.out
+    assert "min clearance n/a (no obstacle)" in out.out and f"wrote {tmp_path / 'clarabel' / 'result.json'}" in out.out
+    assert out.err == ""  # --quiet, the paper's speeds: no progress bar, no warning
+
+
+def test_simulate_warns_when_euler_runs_below_its_critical_speed(tmp_path, capsys):
+    from mpcbook.analysis import critical_euler_speed
+    from mpcbook.cli import main
+
+    path = _straight_file(tmp_path, 5.0, 0.25, discretization="euler")
+    assert main(["simulate", str(path), "--controller", "nmpc", "--steps", "2", "--quiet", "--out",
+                 str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"warning: {path}: speeds down to 5.00 m/s lie below ")
+    assert f"{critical_euler_speed(0.05):.2f} m/s" in err[0] and 'discretization = "zoh"' in err[0]
+    # the same road with the exact prediction: no warning
+    path = _straight_file(tmp_path, 5.0, 0.25, discretization="zoh")
+    assert main(["simulate", str(path), "--controller", "nmpc", "--steps", "1", "--quiet", "--out",
+                 str(tmp_path / "zoh")]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_simulate_warns_when_the_papers_lpvmpc_is_unstable_at_the_top_speed(tmp_path, capsys):
+    from mpcbook.cli import main
+
+    path = _straight_file(tmp_path, 30.0, 1.5, embedding="paper")
+    assert main(["simulate", str(path), "--controller", "lpvmpc", "--steps", "2", "--quiet", "--out",
+                 str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"warning: {path}: speeds up to 30.0 m/s;")
+    assert "linearly unstable above about" in err[0] and 'embedding = "secant"' in err[0]
+    # the NMPC has no such limit: no warning for it
+    assert main(["simulate", str(path), "--controller", "nmpc", "--steps", "1", "--quiet", "--out",
+                 str(tmp_path / "nmpc")]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_simulate_prints_the_scenarios_note(tmp_path, capsys):
+    from mpcbook.cli import main
+
+    path = SUITE / "blocked-road.toml"
+    assert main(["simulate", str(path), "--controller", "nmpc", "--steps", "2", "--quiet", "--out",
+                 str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    notes = [line for line in err if line.startswith("note: ")]
+    assert len(notes) == 1 and notes[0].startswith(f"note: {path}: ") and "blocks the whole road" in notes[0]
+    # its braking reference ends below the Euler prediction's critical speed: said too, one line
+    assert [line for line in err if not line.startswith("note: ")] == [
+        line for line in err if line.startswith(f"warning: {path}: speeds down to ")]
+
+
+def test_an_internal_error_exits_1(tmp_path):
+    """A bug (here: the closed loop raising) is not a usage error: exit code 1, with the traceback."""
+    code = ("import sys\nimport mpcbook.simulate\n"
+            "def boom(*args, **kwargs):\n    raise RuntimeError('internal failure for the test')\n"
+            "mpcbook.simulate.run_closed_loop = boom\nfrom mpcbook.cli import main\n"
+            "sys.exit(main(['simulate', 'paper-rt', '--controller', 'nmpc', '--steps', '1', '--quiet']))\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr
+    assert "RuntimeError: internal failure for the test" in proc.stderr

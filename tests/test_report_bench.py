@@ -28,13 +28,29 @@ def reproduced(tmp_path_factory):
     return out
 
 
+def _ink(im):
+    """Fractions of the picture that are coloured (data lines, discs) and dark (axes, text)."""
+    rgb = np.asarray(im.convert("RGB"), dtype=float) / 255.0
+    chroma = rgb.max(axis=2) - rgb.min(axis=2)
+    return float(np.mean(chroma > 0.25)), float(np.mean(rgb.mean(axis=2) < 0.5))
+
+
 @pytest.mark.slow
 def test_reproduce_writes_every_figure_and_run(reproduced):
     for name in FIGURES:
         with Image.open(reproduced / name) as im:
             assert im.size[0] > 300 and im.size[1] > 200
+            coloured, dark = _ink(im)
+        # not a blank canvas: plotted data in colour and labelled axes in black
+        assert coloured > 2e-3 and dark > 2e-3, (name, coloured, dark)
     with Image.open(reproduced / "overtaking.gif") as gif:
         assert getattr(gif, "n_frames", 1) > 5
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB"), dtype=float)
+        assert _ink(gif)[0] > 1e-3
+        gif.seek(gif.n_frames - 1)
+        last = np.asarray(gif.convert("RGB"), dtype=float)
+    assert np.mean(np.any(first != last, axis=2)) > 1e-3  # the car moves between the first and last frame
     for scen in ("paper-rt", "paper-obstacle"):
         for ctrl in ("nmpc", "lpvmpc"):
             d = json.loads((reproduced / f"{scen}-{ctrl}" / "result.json").read_text())

@@ -145,12 +145,14 @@ def lateral_stiffness(vx: float, params: VehicleParams | None = None) -> float:
 
     The trace of the (vy, omega) block of eq. (12) is
     ``-(beta_f + beta_r + gamma_f l_f + gamma_r l_r) / vx``; the magnitude of either
-    eigenvalue is bounded by the sum of the absolute entries of that block.
+    eigenvalue is bounded by the sum of the absolute entries of that block (at ``delta = 0``):
+    ``|a44| + |a66| = (beta_f + beta_r + gamma_f l_f + gamma_r l_r) / vx``,
+    ``|a64| = |gamma_r - gamma_f| / vx`` and ``|a46| <= vx + |beta_f l_f - beta_r l_r| / vx``.
     """
     p = params or _DEFAULT
     v = max(abs(vx), 1e-3)
-    return (p.beta_f + p.beta_r + p.gamma_f * p.l_f + p.gamma_r * p.l_r + abs(p.gamma_r * p.l_r
-            - p.gamma_f * p.l_f) + abs(p.beta_r * p.l_r - p.beta_f * p.l_f)) / v + v
+    return (p.beta_f + p.beta_r + p.gamma_f * p.l_f + p.gamma_r * p.l_r + abs(p.gamma_r - p.gamma_f)
+            + abs(p.beta_r * p.l_r - p.beta_f * p.l_f)) / v + v
 
 
 def plant_substeps(vx: float, ts: float, params: VehicleParams | None = None,

@@ -1,5 +1,7 @@
 """The model of eq. (3) and its exact LPV embedding, eq. (12)-(13)."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -9,7 +11,14 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from mpcbook.lpv import continuous_matrices, discrete_matrices, scheduling
-from mpcbook.model import dynamics, euler_step, plant_step, simulate_inputs
+from mpcbook.model import (
+    dynamics,
+    euler_step,
+    lateral_stiffness,
+    plant_step,
+    plant_substeps,
+    simulate_inputs,
+)
 from mpcbook.params import VehicleParams
 
 finite = dict(allow_nan=False, allow_infinity=False)
@@ -133,3 +142,32 @@ def test_plant_stays_accurate_at_low_speed_where_euler_fails(vx):
 def test_plant_step_returns_finite_state():
     z = plant_step(np.array([0, 0, 10.0, 0, 0, 0]), np.array([0.3, -6.0]), 0.05)
     assert np.all(np.isfinite(z))
+
+
+@pytest.mark.parametrize("params", [VehicleParams(), VehicleParams(l_f=0.3, l_r=0.4, I_z=300.0, m=400.0),
+                                    VehicleParams(C_af=80_000.0, C_ar=60_000.0, l_f=1.6, l_r=0.9)])
+@pytest.mark.parametrize("vx", [0.05, 0.5, 3.0, 10.0, 40.0])
+def test_lateral_stiffness_bounds_the_lateral_block_of_eq_12(params, vx):
+    """The plant's sub-step rule rests on this bound: at least the sum of the absolute entries of the
+    (vy, omega) block of A_c at delta = 0 (so at least its spectral radius), and not loose by more
+    than the 2 |beta_f l_f - beta_r l_r| / vx that the triangle inequality in a46 can give away."""
+    A_c, _ = continuous_matrices([vx, 0.0, 0.0, 0.0], params)
+    block = A_c[np.ix_([3, 5], [3, 5])]
+    bound = lateral_stiffness(vx, params)
+    assert bound >= np.abs(block).sum() * (1 - 1e-12)
+    assert bound >= np.max(np.abs(np.linalg.eigvals(block)))
+    assert bound <= np.abs(block).sum() + 2 * abs(params.beta_f * params.l_f - params.beta_r * params.l_r) / vx + 1e-9
+    assert lateral_stiffness(-vx, params) == bound  # the magnitude of the speed counts
+
+
+def test_lateral_stiffness_at_standstill_uses_a_floor():
+    assert lateral_stiffness(0.0) == lateral_stiffness(1e-3) and math.isfinite(lateral_stiffness(0.0))
+
+
+@pytest.mark.parametrize("vx", [0.2, 1.0, 5.0, 14.0, 30.0])
+def test_plant_substeps_keep_h_lambda_small_and_at_least_eight(vx):
+    ts = 0.05
+    n = plant_substeps(vx, ts)
+    assert n >= 8 and (ts / n) * lateral_stiffness(vx) <= 0.05 + 1e-12
+    assert n == 8 or (ts / (n - 1)) * lateral_stiffness(vx) > 0.05  # the fewest that do
+    assert plant_substeps(vx, ts, h_lambda=0.1) <= n and plant_substeps(vx, 2 * ts) >= n

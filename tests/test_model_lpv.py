@@ -171,3 +171,47 @@ def test_plant_substeps_keep_h_lambda_small_and_at_least_eight(vx):
     assert n >= 8 and (ts / n) * lateral_stiffness(vx) <= 0.05 + 1e-12
     assert n == 8 or (ts / (n - 1)) * lateral_stiffness(vx) > 0.05  # the fewest that do
     assert plant_substeps(vx, ts, h_lambda=0.1) <= n and plant_substeps(vx, 2 * ts) >= n
+
+
+def test_scheduling_of_one_state_and_of_a_batch():
+    z, u = np.array([1, 2, 3, 4, 5, 6]), np.array([7, 8])  # integers: the schedule is float all the same
+    p = scheduling(z, u)
+    assert p.dtype == np.float64 and p.tolist() == [3.0, 4.0, 7.0, 5.0]  # (vx, vy, delta, psi)
+    Z, U = np.arange(18.0).reshape(3, 6), np.arange(6.0).reshape(3, 2)
+    P = scheduling(Z, U)
+    assert P.shape == (3, 4)
+    np.testing.assert_array_equal(P, np.column_stack([Z[:, 2], Z[:, 3], U[:, 0], Z[:, 4]]))
+    assert scheduling(z.tolist(), u.tolist()).tolist() == [3.0, 4.0, 7.0, 5.0]
+
+
+@pytest.mark.parametrize("vx", [0.0, float("nan"), float("inf")])
+def test_unusable_scheduled_speed_is_named(vx):
+    with pytest.raises(ValueError, match=r"^scheduled speed vx must be finite and non-zero, got"):
+        continuous_matrices([vx, 0.0, 0.0, 0.0])
+
+
+def test_negative_speed_is_a_valid_schedule_and_the_parameters_are_used():
+    A_c, _ = continuous_matrices([-5.0, 0.0, 0.0, 0.0])
+    assert A_c[3, 3] > 0  # the lateral damping changes sign with vx (eq. 12 divides by vx)
+    light = VehicleParams(m=1000.0)
+    _, B_light = continuous_matrices([10.0, 0.0, 0.2, 0.0], light)
+    assert B_light[3, 0] == pytest.approx(2 * light.C_af / 1000.0 * math.cos(0.2), rel=1e-15)
+
+
+def test_unknown_discretisation_is_named():
+    with pytest.raises(ValueError, match=r"^method must be 'euler' or 'zoh', not 'rk4'$"):
+        discrete_matrices([10.0, 0.0, 0.0, 0.0], 0.05, method="rk4")
+    with pytest.raises(ValueError, match=r"^method must be 'rk4' or 'euler', not 'zoh'$"):
+        simulate_inputs(np.array([0, 0, 10.0, 0, 0, 0]), np.zeros((1, 2)), 0.05, method="zoh")
+
+
+def test_discrete_matrices_use_the_vehicle_parameters():
+    p, params = [12.0, 0.1, 0.05, 0.2], VehicleParams(C_af=100_000.0, I_z=2000.0)
+    for method in ("euler", "zoh"):
+        A, B = discrete_matrices(p, 0.05, params, method=method)
+        _, B0 = discrete_matrices(p, 0.05, method=method)
+        A_c, B_c = continuous_matrices(p, params)
+        assert A.shape == (6, 6) and B.shape == (6, 2)
+        assert np.abs(B - B0).max() > 1e-3  # another front tyre, another input matrix
+        # both are first-order accurate in ts: A = I + ts A_c + O(ts^2)
+        np.testing.assert_allclose(A, np.eye(6) + 0.05 * A_c, atol=0.05**2 * np.abs(A_c @ A_c).max())

@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 from mpcbook.constraints import (
     Obstacle,
     free_side,
+    in_road_band,
     lateral_error,
+    obstacle_clearance,
     road_halfspaces,
     side_gaps,
     tangent_halfspace,
@@ -184,3 +186,57 @@ def test_free_side_is_the_wider_gap_either_way():
     assert free_side(Obstacle(20.0, 2.5, 1.0), ref, 1.0, 4.0) == -1  # obstacle on the left half
     left, right = side_gaps(Obstacle(20.0, 0.0, 3.0), ref, 2.0, 2.0)
     assert left < 0 and right < 0  # blocked road
+
+
+def test_road_band_membership_is_inclusive_at_both_edges():
+    X = np.array([0.0, 0.0, 0.0, 0.0, 3.0])
+    Y = np.array([2.0, -1.0, 2.0 + 1e-9, -1.0 - 1e-9, 0.5])
+    inside = in_road_band(X, Y, np.zeros(5), np.zeros(5), np.zeros(5), 1.0, 2.0)
+    assert inside.tolist() == [True, True, False, False, True]
+
+
+def test_lateral_error_is_the_same_for_casadi_symbols():
+    import casadi as ca
+
+    X, Y, psi = ca.SX.sym("X"), ca.SX.sym("Y"), ca.SX.sym("psi")
+    f = ca.Function("e", [X, Y, psi], [lateral_error(X, Y, 1.0, -2.0, psi)])
+    for x, y, p in ((3.0, 4.0, 0.3), (-1.0, 0.5, -2.0), (0.0, 0.0, math.pi)):
+        assert float(f(x, y, p)) == pytest.approx(lateral_error(x, y, 1.0, -2.0, p), abs=1e-14)
+    assert lateral_error(1.0, 5.0, 1.0, 2.0, math.pi / 2) == pytest.approx(0.0, abs=1e-15)  # ahead, on the line
+    assert lateral_error(0.0, 2.0, 1.0, 2.0, math.pi / 2) == pytest.approx(1.0)  # left of a road along +Y is -X
+
+
+def test_obstacle_clearance_and_plain_form():
+    ob = Obstacle(3.0, 4.0, 1.5)
+    assert obstacle_clearance(0.0, 0.0, ob) == pytest.approx(3.5)
+    np.testing.assert_allclose(obstacle_clearance(np.array([0.0, 3.0]), np.array([0.0, 4.0]), ob, margin=0.5),
+                               [3.0, -2.0])
+    assert ob.to_dict() == {"x": 3.0, "y": 4.0, "radius": 1.5}
+    assert all(type(v) is float for v in Obstacle(np.int64(1), np.float32(2), 3).to_dict().values())
+    np.testing.assert_array_equal(ob.center, [3.0, 4.0])
+
+
+def test_side_gaps_with_a_margin_and_a_tie_passes_left():
+    s = np.linspace(0, 40, 81)
+    ref = kinematic_reference(s, np.zeros_like(s), 0.05)
+    ob = Obstacle(20.0, 0.0, 1.0)
+    assert side_gaps(ob, ref, 2.0, 2.0, margin=0.25) == pytest.approx((0.75, 0.75))
+    assert free_side(ob, ref, 2.0, 2.0) == 1  # equal gaps: left
+    assert free_side(Obstacle(20.0, -0.01, 1.0), ref, 2.0, 2.0) == 1  # a hair to the right: pass left
+    assert free_side(Obstacle(20.0, 0.01, 1.0), ref, 2.0, 2.0) == -1
+    # measured at the reference point nearest to the centre: a road along +Y with the disc to its left
+    up = kinematic_reference(np.zeros_like(s), s, 0.05)
+    assert side_gaps(Obstacle(-0.5, 20.0, 1.0), up, 1.0, 3.0) == pytest.approx((1.5, 1.5 - 1.0))
+
+
+def test_tangent_tilt_cap_and_side_are_parameters():
+    ob = Obstacle(0.0, 0.0, 1.0)
+    hs = tangent_halfspace(ob, 5.0, 0.0, 0.0, +1, max_tilt=math.radians(30.0))  # far past: the cap holds
+    assert (hs.a, hs.b) == pytest.approx((0.5, math.cos(math.radians(30.0))), abs=1e-15)
+    a, b, _ = tangent_halfspaces(ob, np.array([-5.0]), np.zeros(1), np.zeros(1), -1, max_tilt=math.radians(30.0))
+    assert (a[0], b[0]) == pytest.approx((-0.5, -math.cos(math.radians(30.0))), abs=1e-15)
+    for bad in (0, 2):
+        with pytest.raises(ValueError, match=r"^side must be \+1 \(left\) or -1 \(right\)$"):
+            tangent_halfspace(ob, 0.0, 0.0, 0.0, bad)
+        with pytest.raises(ValueError, match=r"^side must be \+1 \(left\) or -1 \(right\)$"):
+            tangent_halfspaces(ob, np.zeros(1), np.zeros(1), np.zeros(1), bad)

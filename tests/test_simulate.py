@@ -290,8 +290,9 @@ def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
 def test_plant_leaving_its_domain_ends_the_run_without_nan(tmp_path):
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, brake=True), np.array([0, 0, 3.0, 0, 0, 0]), 60)
-    assert res.terminated and "vx" in res.terminated
-    assert res.summary["steps"] < 60
+    K = res.summary["steps"]
+    assert res.terminated.startswith(f"step {K}: plant speed vx fell to ") and "m/s (< 0.1)" in res.terminated
+    assert K < 60 and len(res.inputs) == len(res.status) == len(res.plans) == len(res.infos) == K
     assert np.all(np.isfinite(res.states)) and np.all(res.states[:, 2] >= 0.1)
     text = res.to_json(tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
@@ -315,3 +316,62 @@ def test_polyline_violation_equals_brute_force_on_wiggly_roads():
         pts = road[rng.integers(0, 200, 1500)] + rng.normal(0, rng.uniform(0.5, 6), (1500, 2))
         wr, wl = rng.uniform(0.5, 3, 2)
         assert polyline_violation(pts, road, wr, wl) == pytest.approx(brute(pts, road, wr, wl), abs=1e-12)
+
+
+class Chatty(PurePursuit):
+    """Returns solver details of every kind; only plain numbers, strings and flags are kept."""
+
+    def step(self, k, z, u_prev):
+        out = super().step(k, z, u_prev)
+        out.info = {"iterations": np.int64(7), "objective": np.float32(0.5), "slack": 1.25, "kind": "warm",
+                    "retried": True, "error": None, "count": 3, "plan": np.zeros(3), "rows": [1, 2],
+                    "groups": {"a": 1}}
+        return out
+
+
+def test_step_details_are_kept_as_plain_values():
+    problem = _problem()
+    res = run_closed_loop(problem, Chatty(problem), np.array([0, 0, 10.0, 0, 0, 0]), 2)
+    assert res.infos[1] == {"iterations": 7, "objective": 0.5, "slack": 1.25, "kind": "warm", "retried": True,
+                            "error": None, "count": 3}
+    assert type(res.infos[1]["iterations"]) is int and type(res.infos[1]["objective"]) is float
+    json.dumps(res.to_dict(), allow_nan=False)
+
+
+def test_a_run_past_the_end_of_the_road_holds_the_last_reference_row():
+    s = np.linspace(0, 12, 25)
+    problem = ControlProblem(reference=kinematic_reference(s, 0 * s, 0.05), width_right=2.0, width_left=2.0,
+                             mpc=MPCParams())
+
+    class Bare:  # a controller with no solver attribute
+        name = "bare"
+
+        def step(self, k, z, u_prev):
+            return ControlStep(u=np.zeros(2), status="optimal", predicted_states=np.tile(z, (9, 1)),
+                               predicted_inputs=np.zeros((8, 2)))
+
+    res = run_closed_loop(problem, Bare(), problem.reference[0].copy(), 30)
+    assert res.solver == "" and len(res.reference) == 31
+    np.testing.assert_array_equal(res.reference[:25], problem.reference)
+    np.testing.assert_array_equal(res.reference[25:], np.tile(problem.reference[-1], (6, 1)))
+
+
+def test_a_failed_steps_plan_is_the_measured_state_held():
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem, fail_at={2}), np.array([0, 0, 10.0, 0, 0, 0]), 4)
+    np.testing.assert_array_equal(res.plans[2], np.tile(res.states[2, :2], (9, 1)))
+    assert res.infos[2] == {"exception": "RuntimeError: solver exploded"}
+
+
+def test_progress_bar_on_stderr(capsys):
+    problem = _problem()
+    run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 6, scenario="demo",
+                    progress=True)
+    err = capsys.readouterr().err
+    frames = err.split("\r")[1:]
+    assert frames[0].startswith("demo pursuit [####    ") and " 1/6 optimal " in frames[0]  # 1/6 of 24
+    assert frames[-1].startswith("demo pursuit [" + "#" * 24 + "] 6/6 optimal ") and frames[-1].endswith(" s\n")
+    run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3, progress=True)
+    assert capsys.readouterr().err.split("\r")[-1].startswith("run pursuit [" + "#" * 24 + "] 3/3")
+    run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3)
+    assert capsys.readouterr().err == ""  # quiet by default

@@ -145,10 +145,11 @@ class _Progress:
                          f" {now - self.t0:5.1f} s")
         if k + 1 == self.total:
             sys.stderr.write("\n")
+            self.last = -1.0  # the line is finished
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled and self.last >= 0:
+        if self.enabled and self.last >= 0:  # a line left open by an early stop
             sys.stderr.write("\n")
             sys.stderr.flush()
 

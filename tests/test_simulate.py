@@ -371,7 +371,11 @@ def test_progress_bar_on_stderr(capsys):
     frames = err.split("\r")[1:]
     assert frames[0].startswith("demo pursuit [####    ") and " 1/6 optimal " in frames[0]  # 1/6 of 24
     assert frames[-1].startswith("demo pursuit [" + "#" * 24 + "] 6/6 optimal ") and frames[-1].endswith(" s\n")
+    assert not err.endswith("\n\n")  # one line end, no blank line after the bar
     run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3, progress=True)
     assert capsys.readouterr().err.split("\r")[-1].startswith("run pursuit [" + "#" * 24 + "] 3/3")
+    run_closed_loop(problem, PurePursuit(problem, interrupt_at=2), np.array([0, 0, 10.0, 0, 0, 0]), 5, progress=True)
+    err = capsys.readouterr().err
+    assert err.startswith("\rrun pursuit [####    ") and " 1/5 " in err and err.endswith(" s\n")  # line closed
     run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3)
     assert capsys.readouterr().err == ""  # quiet by default

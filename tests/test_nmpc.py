@@ -1,17 +1,27 @@
 """The NMPC of Problem 1 (eq. 11a-e): built once, warm-started, the side chosen, failures handled."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from mpcbook.constraints import Obstacle, lateral_error
+from mpcbook.constraints import Obstacle, lateral_error, road_halfspaces
 from mpcbook.controllers.base import STATUSES, ControlProblem
-from mpcbook.controllers.nmpc import NMPC, ipopt_status, prediction_substeps
+from mpcbook.controllers.nmpc import (
+    NMPC,
+    admissible_input,
+    chord_deviation,
+    ipopt_status,
+    obstacle_parameters,
+    prediction_substeps,
+    push_to_free_side,
+    road_parameters,
+)
 from mpcbook.lpv import continuous_matrices
 from mpcbook.metrics import dense_path, path_clearance
 from mpcbook.model import dynamics, euler_step, plant_step
-from mpcbook.params import MPCParams
+from mpcbook.params import MPCParams, VehicleParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
 from mpcbook.simulate import run_closed_loop
@@ -381,3 +391,136 @@ def test_obstacle_on_a_curved_road_towards_minus_x():
     assert controller.sides == (-1,)  # the wide side is the right
     assert res.summary["failures"] == 0 and res.summary["min_clearance_m"] >= 0.0
     assert res.summary["max_road_violation_m"] <= 1e-3
+
+
+# ---------------------------------------------------------------- the pieces of a step, one by one
+def test_admissible_input_clips_to_the_box_and_the_rate_around_u_prev():
+    mpc = MPCParams()
+    u_prev = np.array([0.1, 0.0])
+    np.testing.assert_array_equal(admissible_input(np.array([0.2, 0.5]), u_prev, mpc), [0.2, 0.5])
+    out = admissible_input(np.array([2.0, -9.0]), u_prev, mpc)  # far outside: the tighter of box and rate
+    np.testing.assert_allclose(out, [min(0.1 + mpc.ddelta_max, mpc.delta_max), -mpc.da_max], rtol=1e-15)
+    out = admissible_input(np.array([-2.0, 9.0]), u_prev, mpc)
+    np.testing.assert_allclose(out, [max(0.1 - mpc.ddelta_max, -mpc.delta_max), mpc.da_max], rtol=1e-15)
+    edge = np.array([mpc.delta_max - 0.01, mpc.a_max])
+    np.testing.assert_allclose(admissible_input(np.array([1.0, 5.0]), edge, mpc), [mpc.delta_max, mpc.a_max])
+    np.testing.assert_array_equal(admissible_input(np.array([np.nan, np.inf]), u_prev, mpc), [0.0, 0.0])
+
+
+def test_chord_deviation_is_ts_squared_over_2_or_8_times_the_planar_acceleration():
+    import casadi as ca
+
+    zs, us = ca.SX.sym("z", 6), ca.SX.sym("u", 2)
+    z, u = np.array([0.0, 0.0, 11.0, 0.4, 0.1, 0.3]), np.array([0.05, -3.0])
+    f = dynamics(z, u)
+    acc = math.hypot(u[1], f[3] + z[5] * z[2])
+    for mpc, factor in ((MPCParams(), 0.5), (MPCParams(discretization="zoh"), 0.125), (MPCParams(ts=0.1), 0.5)):
+        dev = ca.Function("d", [zs, us], [chord_deviation(zs, us, mpc)])
+        assert float(dev(z, u)) == pytest.approx(factor * mpc.ts**2 * math.sqrt(acc**2 + 25.0), rel=1e-12)
+    light = VehicleParams(m=1000.0)
+    dev = ca.Function("d", [zs, us], [chord_deviation(zs, us, MPCParams(), light)])
+    f = dynamics(z, u, light)
+    assert float(dev(z, u)) == pytest.approx(0.5 * 0.05**2 * math.sqrt(9.0 + (f[3] + z[5] * z[2]) ** 2 + 25.0))
+
+
+def test_road_parameters_are_eq_6_for_the_predicted_steps():
+    problem = _straight(width_right=1.5, width_left=2.5, n=30)
+    window = problem.window(3)
+    G, h = road_parameters(problem, window)
+    N = problem.mpc.horizon
+    assert G.shape == (2, 2 * N) and h.shape == (2, N)
+    for i in range(1, N + 1):  # i = 0 is the measured state: no row for it
+        Gi, hi = road_halfspaces(window[i, 0], window[i, 1], window[i, 4], 1.5, 2.5)
+        np.testing.assert_array_equal(G[:, 2 * i - 2:2 * i], Gi)
+        np.testing.assert_array_equal(h[:, i - 1], hi)
+
+
+def test_obstacle_activity_follows_the_horizons_reach():
+    """Active when the disc is within (N + 1) ts v + R_1 + R_2 of the car; inactive: radius 0, true centre."""
+    obstacles = [Obstacle(20.0, 0.0, 1.0), Obstacle(60.0, 0.0, 2.0)]
+    problem = _straight(width_right=1.0, width_left=4.0, obstacles=obstacles, speed=12.0)
+    window = problem.window(0)
+    reach = (problem.mpc.horizon + 1) * 0.05 * 12.0 + 5.0  # 10.4 m
+    radii = np.array([1.0, 2.0])
+    for x, expected in ((20.0 - 1.0 - reach - 0.01, [False, False]), (20.0 - 1.0 - reach + 0.01, [True, False]),
+                        (60.0 - 2.0 - reach + 0.01, [False, True])):  # 27 m past the first: inactive
+        z = np.array([x, 0.0, 12.0, 0.0, 0.0, 0.0])
+        centres, r, active = obstacle_parameters(problem, radii, z, window)
+        assert active.tolist() == expected
+        np.testing.assert_array_equal(centres, [[20.0, 60.0], [0.0, 0.0]])
+        np.testing.assert_array_equal(r, np.where(active, radii, 0.0))
+    # the reference's speed counts when it is the larger one
+    z = np.array([20.0 - 1.0 - reach - 0.5, 0.0, 2.0, 0.0, 0.0, 0.0])
+    assert obstacle_parameters(problem, radii, z, window)[2].tolist() == [False, False]
+    fast = window.copy()
+    fast[:, 2] = 20.0
+    assert obstacle_parameters(problem, radii, z, fast)[2].tolist() == [True, False]
+
+
+def test_push_to_free_side_moves_only_wrong_points_to_the_middle_of_the_gap():
+    ob = Obstacle(10.0, 0.0, 1.0)
+    problem = _straight(width_right=1.0, width_left=4.0, obstacles=[ob], n=40)
+    window = problem.window(14)  # reference points 8.4 .. 13.2 m: the obstacle in the middle
+    Zg = window.T.copy()
+    moved = push_to_free_side(Zg, window, problem, np.array([1.0]), (1,), np.array([True]))
+    assert moved
+    for i in range(1, Zg.shape[1]):
+        along = window[i, 0] - ob.x
+        # the chord to the (already placed) previous point enlarges the circle: R = sqrt(r^2 + (L/2)^2)
+        L = math.hypot(window[i, 0] - Zg[0, i - 1], 0.0 - Zg[1, i - 1])
+        R = math.sqrt(1.0 + (L / 2) ** 2)
+        assert Zg[0, i] == window[i, 0]  # moved along the road normal only
+        if abs(along) < R:  # beside the disc: halfway between the enlarged circle and the left edge
+            assert Zg[1, i] == pytest.approx(0.5 * (math.sqrt(R**2 - along**2) + 4.0), rel=1e-12)
+        else:
+            assert Zg[1, i] == 0.0
+    again = Zg.copy()
+    assert not push_to_free_side(again, window, problem, np.array([1.0]), (1,), np.array([True]))
+    np.testing.assert_array_equal(again, Zg)  # already on the free side: nothing moves
+    idle = window.T.copy()
+    assert not push_to_free_side(idle, window, problem, np.array([1.0]), (1,), np.array([False]))
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"vx_min": 0.0}, "^vx_min: must be > 0"),
+    ({"discretization": "rk45"}, "^discretization: must be 'euler' or 'zoh', got 'rk45'$"),
+    ({"heading_bound": "sideways"}, "^heading_bound: must be 'absolute' or 'relative', got 'sideways'$"),
+    ({"horizon": 0}, "^horizon: must be >= 1, got 0$"),
+])
+def test_bad_settings_are_named_exactly(change, message):
+    with pytest.raises(ValueError, match=message):
+        NMPC(_straight(**change))
+
+
+def test_bad_problems_are_named():
+    ok = _straight(n=20)
+    bad_ref = ok.reference.copy()
+    bad_ref[3, 2] = np.nan
+    cases = [(dataclasses.replace(ok, reference=bad_ref), "^reference: must be a finite"),
+             (dataclasses.replace(ok, reference=ok.reference[:, :5]), "^reference: must be a finite"),
+             (dataclasses.replace(ok, width_left=0.0), "^width_right/width_left: road widths must be > 0$"),
+             (dataclasses.replace(ok, width_right=-1.0), "^width_right/width_left: road widths must be > 0$"),
+             (dataclasses.replace(ok, obstacles=(Obstacle(5.0, 0.0, 0.0),)), r"^obstacle\.radius: must be > 0$")]
+    for problem, message in cases:
+        with pytest.raises(ValueError, match=message):
+            NMPC(problem)
+
+
+def test_solve_once_leaves_the_warm_start_memory_alone():
+    problem = _straight(n=40, horizon=4)
+    c = NMPC(problem)
+    z = np.array([0.0, 0.3, 12.0, 0.0, 0.0, 0.0])
+    once = c.solve_once(0, z, np.zeros(2))
+    assert once.status == "optimal" and once.info["warm_start"] == "given"
+    assert c._plan is None and c.last_guess == {}
+    step = c.step(0, z, np.zeros(2))
+    np.testing.assert_allclose(step.u, once.u, atol=1e-6)  # the same problem, solved from the reference
+    # another initial guess, the same (convex here) problem: the same answer
+    guess = np.tile(z, (5, 1))
+    other = c.solve_once(0, z, np.zeros(2), states_guess=guess, inputs_guess=np.full((4, 2), 0.1))
+    np.testing.assert_allclose(other.u, once.u, atol=1e-5)
+    assert step.info["warm_start"] == "cold" and set(step.info) >= {
+        "return_status", "iterations", "objective", "max_violation", "active_constraints", "solver_time_s",
+        "plan_age", "sides", "active_obstacles"}
+    assert step.info["return_status"] == "Solve_Succeeded" and step.info["plan_age"] == 0
+    assert step.info["max_violation"] <= 1e-6 and 0 < step.info["solver_time_s"]

@@ -55,7 +55,9 @@ def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
     params : VehicleParams, optional
         Table I when ``None``.
     points : int
-        Sub-intervals per sample (at least; more at low speed for accuracy).
+        Sub-intervals per sample, at least; per sample at least as many as the plant's own RK4
+        sub-steps at that speed (:func:`mpcbook.model.plant_substeps`), rounded up to a power of
+        two, at most 1024.
 
     Returns
     -------
@@ -159,7 +161,12 @@ def solve_time_stats(times: np.ndarray | list[float]) -> dict:
 
 def steering_quality(inputs: np.ndarray, delta_max: float, a_bounds: tuple[float, float],
                      rate: tuple[float, float], tol: float = 1e-6) -> dict:
-    """Peak ``|delta|`` (rad), sign changes of the steering rate, and which limits bind."""
+    """Peak ``|delta|`` (rad), sign changes of the steering rate, and how often the limits bind.
+
+    Sign changes count only steering rates above 1e-4 rad per sample (numerical wobble is not
+    steering); a limit counts as reached within ``tol`` of it: ``|delta|`` of ``delta_max``, ``a`` of
+    ``a_bounds``, and per step the change of ``delta`` or of ``a`` of ``rate`` (rad, m/s^2 per sample).
+    """
     u = np.asarray(inputs, dtype=float).reshape(-1, 2)
     if len(u) == 0:
         return {"peak_abs_delta_rad": 0.0, "steering_rate_sign_changes": 0,

@@ -66,9 +66,20 @@ def test_steering_quality_counts_by_hand():
     assert q["rate_limit_steps"] == 5
 
 
+def test_steering_quality_each_rate_limit_on_its_own_and_ties():
+    delta_only = np.array([[0.0, 0.0], [0.2, 0.0], [0.2, 0.3], [0.7, 0.3]])  # rates: delta 0.2; a 0.3; delta 0.5
+    assert steering_quality(delta_only, **LIMITS)["rate_limit_steps"] == 2  # 0.2 (at the limit) and 0.5 rad
+    accel_only = np.array([[0.0, 0.0], [0.0, 1.5], [0.1, 2.0]])  # a +1.5 (at the limit), then +0.5 with delta 0.1
+    assert steering_quality(accel_only, **LIMITS)["rate_limit_steps"] == 1
+    tie = np.array([[0.5 - 1e-6, 0.0]])  # exactly tol below the limit: counts
+    assert steering_quality(tie, **LIMITS)["delta_limit_steps"] == 1
+
+
 def test_steering_quality_ignores_tiny_rate_wobbles_and_short_runs():
     wobble = np.column_stack([1e-5 * (-1.0) ** np.arange(20), np.zeros(20)])
     assert steering_quality(wobble, **LIMITS)["steering_rate_sign_changes"] == 0
+    at_threshold = np.column_stack([np.tile([0.0, 1e-4], 10), np.zeros(20)])  # rates of exactly 1e-4 rad
+    assert steering_quality(at_threshold, **LIMITS)["steering_rate_sign_changes"] == 0
     one_turn = np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.0]])  # rates +0.1, -0.1: one change
     assert steering_quality(one_turn, **LIMITS)["steering_rate_sign_changes"] == 1
     single_rate = np.array([[0.0, 0.0], [0.1, 0.0]])
@@ -154,17 +165,21 @@ def test_dense_path_matches_solve_ivp_with_other_vehicle_parameters():
     np.testing.assert_array_equal(P[-1], z1)  # the last row is the last sample itself
 
 
-@pytest.mark.parametrize("vx, points, ts", [(14.0, 32, 0.05), (14.0, 33, 0.01), (30.0, 16, 0.05), (1.0, 32, 0.05),
-                                            (0.1, 32, 0.05)])
-def test_dense_path_resolution_per_sample(vx, points, ts):
-    """Per sample: a power of two, at least ``points`` and at least the plant's own sub-steps at that
-    speed, at most 1024; the samples themselves are rows of the path."""
+STIFF = VehicleParams(C_af=300_000.0, C_ar=350_000.0, m=900.0, I_z=800.0)  # a light car on stiff tyres
+
+
+@pytest.mark.parametrize("vx, points, ts, params", [
+    (14.0, 32, 0.05, None), (14.0, 33, 0.01, None), (14.0, None, 0.01, None), (30.0, 16, 0.05, None),
+    (1.0, 32, 0.05, None), (0.1, 32, 0.05, None), (14.0, 32, 0.05, STIFF)])
+def test_dense_path_resolution_per_sample(vx, points, ts, params):
+    """Per sample: a power of two, at least ``points`` (32 by default) and at least the plant's own
+    sub-steps for this car at that speed, at most 1024; the samples themselves are rows of the path."""
     K = 3
     states = np.tile([0.0, 0.0, vx, 0.01, 0.0, 0.0], (K + 1, 1))
     states[:, 0] = vx * ts * np.arange(K + 1)
-    P = dense_path(states, np.zeros((K, 2)), ts, points=points)
+    P = dense_path(states, np.zeros((K, 2)), ts, params, **({} if points is None else {"points": points}))
     n = (len(P) - 1) / K
-    need = max(points, plant_substeps(vx, ts))
+    need = max(points or 32, plant_substeps(vx, ts, params))
     assert n == int(n) and int(n) & (int(n) - 1) == 0  # a power of two
     assert n >= min(need, 1024) and n <= 1024 and n < 2 * need
     np.testing.assert_array_equal(P[:: int(n)], states)
@@ -216,6 +231,16 @@ def test_polyline_violation_with_many_points_needing_the_exact_check():
     pts = np.column_stack([rng.uniform(0, 100, 1500), rng.uniform(-2.5, 1.5, 1500)])
     expected = _brute_polyline(pts, road, 1.0, 1.2)
     assert polyline_violation(pts, road, 1.0, 1.2) == pytest.approx(expected, abs=1e-12)
+
+
+def test_polyline_violation_side_of_single_points_on_a_bent_road():
+    """The sign (left or right of the road) of points beside segments of every direction."""
+    theta = np.linspace(0, 2 * np.pi, 40)
+    road = np.column_stack([10 * np.cos(theta), 6 * np.sin(theta)])  # an ellipse, driven anticlockwise
+    rng = np.random.default_rng(5)
+    for p in road[rng.integers(0, 40, 60)] + rng.normal(0, 2.0, (60, 2)):
+        assert polyline_violation(p[None], road, 0.3, 1.1) == pytest.approx(_brute_polyline(p[None], road, 0.3, 1.1),
+                                                                         abs=1e-12)
 
 
 def test_polyline_violation_on_a_short_road():

@@ -296,6 +296,8 @@ def test_plant_leaving_its_domain_ends_the_run_without_nan(tmp_path):
     assert np.all(np.isfinite(res.states)) and np.all(res.states[:, 2] >= 0.1)
     text = res.to_json(tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
+    d = json.loads(text)
+    assert d["terminated"] == res.terminated and len(d["states"]) == K + 1 and len(d["inputs"]) == K
 
 
 def test_polyline_violation_equals_brute_force_on_wiggly_roads():

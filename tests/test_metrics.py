@@ -153,6 +153,25 @@ def test_path_clearance_of_a_single_point_and_of_segments():
     assert path_clearance(np.array([[1.0, 1.0], [1.0, 1.0]]), [Obstacle(4.0, 5.0, 1.0)]) == pytest.approx([4.0])
 
 
+def test_clearance_sees_a_cut_between_samples():
+    """A straight path whose samples clear the disc but whose chord cuts it."""
+    states = np.array([[0, 0.5, 14.0, 0, 0, 0], [0.7, 0.5, 14.0, 0, 0, 0]], dtype=float)
+    ob = Obstacle(0.35, 0.0, np.hypot(0.35, 0.5) - 1e-3)  # both samples 1 mm outside
+    sample_clear = np.hypot(states[:, 0] - ob.x, states[:, 1] - ob.y) - ob.radius
+    assert np.all(sample_clear > 0)
+    assert path_clearance(states[:, :2], [ob])[0] < -0.1
+
+
+def test_dense_path_matches_solve_ivp():
+    z0, u = np.array([0, 0, 12.0, 0.2, 0.1, 0.3]), np.array([0.2, -1.0])
+    P = dense_path(np.array([z0, z0]), np.array([u]), 0.05, points=16)
+    n = len(P) - 1  # sub-intervals chosen for accuracy at this speed (at least 16)
+    assert n >= 16
+    sol = solve_ivp(lambda t, x: dynamics(x, u), (0, 0.05), z0, method="DOP853", rtol=1e-12, atol=1e-12,
+                    dense_output=True)
+    np.testing.assert_allclose(P[:-1], sol.sol(np.linspace(0, 0.05, n + 1)[:-1]).T, atol=1e-9)
+
+
 def test_dense_path_matches_solve_ivp_with_other_vehicle_parameters():
     params = VehicleParams(C_af=90_000.0, C_ar=120_000.0, m=1400.0, I_z=2000.0)
     z0, u = np.array([2.0, 1.0, 9.0, 0.3, 0.2, 0.4]), np.array([0.15, -2.0])
@@ -195,19 +214,32 @@ def test_dense_path_at_low_speed_is_accurate():
 
 # ---------------------------------------------------------------- polyline violation
 def _brute_polyline(P, R, wr, wl):
-    worst = 0.0
-    for p in P:
-        best = None
-        for a, b in zip(R[:-1], R[1:], strict=True):
-            d = b - a
-            t = min(1.0, max(0.0, float((p - a) @ d / (d @ d))))
-            gap = p - (a + t * d)
-            dist = math.hypot(*gap)
-            if best is None or dist < best[0]:
-                best = (dist, d[0] * (p - a)[1] - d[1] * (p - a)[0])
-        signed = math.copysign(best[0], best[1]) if best[1] else 0.0
-        worst = max(worst, signed - wl, -wr - signed)
-    return worst
+    """Every point against every segment: the signed distance to the nearest, then the worst excess."""
+    a, d = R[:-1], np.diff(R, axis=0)
+    rel = P[:, None, :] - a[None]
+    t = np.clip(np.einsum("mij,ij->mi", rel, d) / np.einsum("ij,ij->i", d, d), 0, 1)
+    gap = rel - t[..., None] * d[None]
+    dist = np.hypot(gap[..., 0], gap[..., 1])
+    j, r = dist.argmin(1), np.arange(len(P))
+    signed = np.sign(d[j, 0] * rel[r, j, 1] - d[j, 1] * rel[r, j, 0]) * dist[r, j]
+    return max(0.0, (signed - wl).max(), (-wr - signed).max())
+
+
+def test_polyline_violation_signs():
+    road = np.column_stack([np.linspace(0, 10, 11), np.zeros(11)])
+    assert polyline_violation(np.array([[5.0, 1.9], [5.0, -0.9]]), road, 1.0, 2.0) == 0.0
+    assert polyline_violation(np.array([[5.0, 2.5]]), road, 1.0, 2.0) == pytest.approx(0.5)
+    assert polyline_violation(np.array([[5.0, -1.25]]), road, 1.0, 2.0) == pytest.approx(0.25)
+
+
+def test_polyline_violation_equals_brute_force_on_wiggly_roads():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        s = np.cumsum(rng.uniform(0.1, 2.0, 200))  # uneven spacing, tight and loose wiggles
+        road = np.column_stack([s, 5 * np.sin(s / rng.uniform(2, 20))])
+        pts = road[rng.integers(0, 200, 1500)] + rng.normal(0, rng.uniform(0.5, 6), (1500, 2))
+        wr, wl = rng.uniform(0.5, 3, 2)
+        assert polyline_violation(pts, road, wr, wl) == pytest.approx(_brute_polyline(pts, road, wr, wl), abs=1e-12)
 
 
 def test_polyline_violation_when_the_nearest_segment_is_long_and_its_midpoint_far():

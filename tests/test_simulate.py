@@ -1,5 +1,6 @@
 """The closed loop and result.json (CONTRACT.md), with simple test-double controllers."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -81,6 +82,8 @@ def test_result_layout_and_replay(tmp_path):
         assert np.array(plan).shape == (9, 2) and plan == [d["states"][k][:2]] * 9
     # every controller setting of the run, with the box actually used
     m = problem.mpc
+    fields = {f.name for f in dataclasses.fields(MPCParams)} - {"extra"}
+    assert set(d["settings"]) == fields | {"position_bounds"}
     assert d["settings"]["horizon"] == 8 and d["settings"]["ts"] == 0.05
     assert d["settings"]["Q"] == list(m.Q) and d["settings"]["delta_max"] == m.delta_max
     assert d["settings"]["position_bounds"] == [None, None, None, None]  # +-inf has no JSON form: null

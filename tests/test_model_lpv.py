@@ -17,7 +17,10 @@ from mpcbook.model import (
     lateral_stiffness,
     plant_step,
     plant_substeps,
+    rk4_step,
     simulate_inputs,
+    slip_angles,
+    tyre_forces,
 )
 from mpcbook.params import VehicleParams
 
@@ -215,3 +218,74 @@ def test_discrete_matrices_use_the_vehicle_parameters():
         assert np.abs(B - B0).max() > 1e-3  # another front tyre, another input matrix
         # both are first-order accurate in ts: A = I + ts A_c + O(ts^2)
         np.testing.assert_allclose(A, np.eye(6) + 0.05 * A_c, atol=0.05**2 * np.abs(A_c @ A_c).max())
+
+
+OTHER_CAR = VehicleParams(C_af=90_000.0, C_ar=120_000.0, l_f=1.2, l_r=1.5, I_z=2200.0, m=1500.0)
+
+
+def _eq3_by_hand(z, u, P):
+    """Eq. (3) written out again, independently of mpcbook.model, for any vehicle."""
+    X, Y, vx, vy, psi, om = z
+    delta, a = u
+    Fyf = P.C_af * (delta - (vy + P.l_f * om) / vx)
+    Fyr = P.C_ar * (P.l_r * om - vy) / vx
+    return np.array([vx * math.cos(psi) - vy * math.sin(psi), vx * math.sin(psi) + vy * math.cos(psi),
+                     om * vy + a, -om * vx + 2 / P.m * (Fyf * math.cos(delta) + Fyr), om,
+                     2 / P.I_z * (P.l_f * Fyf - P.l_r * Fyr)])
+
+
+def test_every_integrator_uses_the_given_vehicle():
+    z, u = np.array([1.0, 2.0, 11.0, 0.4, 0.3, 0.2]), np.array([0.1, -1.0])
+    f = _eq3_by_hand(z, u, OTHER_CAR)
+    np.testing.assert_allclose(dynamics(z, u, OTHER_CAR), f, rtol=1e-13, atol=1e-12)
+    alpha_f, alpha_r = slip_angles(z, u, OTHER_CAR)
+    assert alpha_f == pytest.approx(0.1 - (0.4 + 1.2 * 0.2) / 11.0) and alpha_r == pytest.approx((1.5 * 0.2 - 0.4) / 11)
+    assert tyre_forces(z, u, OTHER_CAR) == pytest.approx((90_000.0 * alpha_f, 120_000.0 * alpha_r))
+    np.testing.assert_allclose(euler_step(z, u, 0.05, OTHER_CAR), z + 0.05 * f, rtol=1e-13, atol=1e-12)
+    k1 = f
+    k2 = _eq3_by_hand(z + 0.01 * k1, u, OTHER_CAR)
+    k3 = _eq3_by_hand(z + 0.01 * k2, u, OTHER_CAR)
+    k4 = _eq3_by_hand(z + 0.02 * k3, u, OTHER_CAR)
+    np.testing.assert_allclose(rk4_step(z, u, 0.02, OTHER_CAR), z + 0.02 / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+                               rtol=1e-13, atol=1e-12)
+    U = np.tile(u, (4, 1))
+    exact = [z]
+    for _ in range(4):
+        exact.append(solve_ivp(lambda t, x: _eq3_by_hand(x, u, OTHER_CAR), (0, 0.05), exact[-1], method="DOP853",
+                               rtol=1e-12, atol=1e-12).y[:, -1])
+    np.testing.assert_allclose(simulate_inputs(z, U, 0.05, OTHER_CAR), exact, atol=1e-8)
+    np.testing.assert_allclose(plant_step(z, u, 0.05, OTHER_CAR), exact[1], atol=1e-8)
+    euler = [z]
+    for _ in range(4):
+        euler.append(euler[-1] + 0.05 * _eq3_by_hand(euler[-1], u, OTHER_CAR))
+    np.testing.assert_allclose(simulate_inputs(z, U, 0.05, OTHER_CAR, method="euler"), euler, rtol=1e-12, atol=1e-11)
+    # integer data are read as floats
+    np.testing.assert_allclose(simulate_inputs(np.array([0, 0, 10, 0, 0, 0]), np.array([[0, 1]]), 0.05, method="euler"),
+                               [[0, 0, 10, 0, 0, 0], [0.5, 0, 10.05, 0, 0, 0]], rtol=1e-15)
+    assert plant_substeps(3.0, 0.05, OTHER_CAR) == max(8, math.ceil(lateral_stiffness(3.0, OTHER_CAR)))
+
+
+@pytest.mark.parametrize("vx", [0.12, 0.9, 6.0, 14.0, 30.0])
+def test_plant_step_is_the_documented_number_of_rk4_steps(vx):
+    """plant_substeps rounded up to a power of two, of equal length: checked against RK4 written here."""
+    z, u = np.array([0.0, 0.0, vx, 0.05, 0.0, 0.1]), np.array([0.02, 0.0])
+    n = 1 << (plant_substeps(vx, 0.05, OTHER_CAR) - 1).bit_length()
+    h, x = 0.05 / n, z.copy()
+    for _ in range(n):
+        k1 = _eq3_by_hand(x, u, OTHER_CAR)
+        k2 = _eq3_by_hand(x + h / 2 * k1, u, OTHER_CAR)
+        k3 = _eq3_by_hand(x + h / 2 * k2, u, OTHER_CAR)
+        k4 = _eq3_by_hand(x + h * k3, u, OTHER_CAR)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(plant_step(z, u, 0.05, OTHER_CAR), x, rtol=1e-12, atol=1e-13)
+
+
+def test_casadi_dm_and_mixed_arguments():
+    z, u = np.array([0.0, 0.0, 9.0, 0.2, 0.1, 0.05]), np.array([0.05, 0.5])
+    dm = dynamics(ca.DM(z), ca.DM(u))
+    assert isinstance(dm, ca.DM)
+    np.testing.assert_allclose(np.array(dm).ravel(), dynamics(z, u), rtol=1e-14)
+    us = ca.SX.sym("u", 2)  # a numeric state with a symbolic input gives a symbol
+    f = ca.Function("f", [us], [dynamics(z, us)])
+    np.testing.assert_allclose(np.array(f(u)).ravel(), dynamics(z, u), rtol=1e-14)
+    assert isinstance(dynamics(z, u), np.ndarray)

@@ -22,6 +22,7 @@ counts as a survivor.
 from __future__ import annotations
 
 import argparse
+import ast
 import hashlib
 import json
 import os
@@ -32,6 +33,7 @@ import sys
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field
+from fnmatch import fnmatch
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,6 +79,9 @@ class ModuleReport:
     mutmut_exit_code: int = 0
     partial: bool = False  # only the last run's survivors were run again (--survivors)
     source_sha256: str = ""
+    function_sha: dict[str, str] = field(default_factory=dict)  # per function, to re-run what changed
+    killed_by_function: dict[str, int] = field(default_factory=dict)
+    total_by_function: dict[str, int] = field(default_factory=dict)
 
     @property
     def counted(self) -> int:
@@ -116,6 +121,27 @@ def load_equivalents(path: Path = EQUIVALENTS) -> list[dict]:
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def function_shas(path: Path) -> dict[str, str]:
+    """A hash of every function and method of a module (``f`` or ``Class.method``), of its code."""
+    tree = ast.parse(path.read_text())
+    out = {}
+    for node in tree.body:
+        members = [(node.name, node)] if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) else []
+        if isinstance(node, ast.ClassDef):
+            members = [(f"{node.name}.{m.name}", m) for m in node.body
+                       if isinstance(m, ast.FunctionDef | ast.AsyncFunctionDef)]
+        for name, fn in members:
+            out[name] = hashlib.sha256(ast.dump(fn).encode()).hexdigest()
+    return out
+
+
+def _mangled(module: str, function: str) -> str:
+    """mutmut's name of a function's mutants, as a glob: ``mpcbook.model.x_dynamics__mutmut_*``."""
+    dotted = module.removesuffix(".py").replace("/", ".")
+    cls, _, name = function.rpartition(".")
+    return f"{dotted}.{f'xǁ{cls}ǁ{name}' if cls else f'x_{name}'}__mutmut_*"
 
 
 def _slug(module: str) -> str:
@@ -212,12 +238,16 @@ def mutate_module(module: str, tests: list[str], pytest_args: list[str], equival
     report.load_after = os.getloadavg()
     verdicts = _verdicts(work, module)
     if names is not None:
-        verdicts = {n: s for n, s in verdicts.items() if n in names}
+        verdicts = {n: s for n, s in verdicts.items() if n in names or any(fnmatch(n, g) for g in names)}
     report.total = len(verdicts)
+    report.function_sha = function_shas(ROOT / module)
     matched: set[int] = set()
     for name, status in sorted(verdicts.items(), key=lambda item: _sort_key(item[0])):
+        function = _function_name(name)
+        report.total_by_function[function] = report.total_by_function.get(function, 0) + 1
         if status in KILLED:
             report.killed += 1
+            report.killed_by_function[function] = report.killed_by_function.get(function, 0) + 1
             continue
         if status not in SURVIVED:  # skipped by a pragma or a type checker: not counted
             continue
@@ -304,17 +334,29 @@ def main(argv: list[str] | None = None) -> int:
             names = None
             if args.survivors:
                 previous = json.loads((BUILD / "report.json").read_text())["modules"].get(module, {})
-                names = [m["name"] for m in previous.get("survived", [])]
+                if not previous.get("function_sha"):
+                    raise UsageError(f"{module}: no previous run with function hashes; run it without --survivors")
+                now = function_shas(ROOT / module)
+                changed = {f for f in set(now) | set(previous["function_sha"])
+                           if now.get(f) != previous["function_sha"].get(f)}
+                # the previous survivors of unchanged functions, and every mutant of a changed one
+                names = [m["name"] for m in previous["survived"] if m["function"] not in changed]
+                names += [_mangled(module, f) for f in sorted(changed) if f in now]
                 if not names:
-                    print(f"{module}: no survivors recorded; run it without --survivors first")
+                    print(f"{module}: nothing to re-test (no survivors, no changed function)")
                     continue
-                if previous["source_sha256"] != _sha256(ROOT / module):
-                    raise UsageError(f"{module}: changed since its last run; run it without --survivors")
             report = mutate_module(module, table[module], pytest_args, equivalents, args.workers, names)
-            if args.survivors:  # the mutants killed before stay killed: the code is the same
-                report.killed += previous["killed"]
-                report.total = previous["total"]
-                report.equivalent += [Mutant(**m) for m in previous["equivalent"]]
+            if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed
+                kept = {f: n for f, n in previous["killed_by_function"].items() if f not in changed}
+                report.killed += sum(kept.values())
+                report.total += sum(n for f, n in previous["total_by_function"].items() if f not in changed) - sum(
+                    1 for m in previous["survived"] if m["function"] not in changed)
+                report.equivalent += [Mutant(**m) for m in previous["equivalent"] if m["function"] not in changed]
+                for f, n in kept.items():
+                    report.killed_by_function[f] = report.killed_by_function.get(f, 0) + n
+                for f, n in previous["total_by_function"].items():
+                    if f not in changed:
+                        report.total_by_function[f] = n
             print_report(report)
             write_reports([report])
             reports.append(report)

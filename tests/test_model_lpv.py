@@ -167,9 +167,8 @@ def test_lateral_stiffness_at_standstill_uses_a_floor():
     assert lateral_stiffness(0.0) == lateral_stiffness(1e-3) and math.isfinite(lateral_stiffness(0.0))
 
 
-@pytest.mark.parametrize("vx", [0.2, 1.0, 5.0, 14.0, 30.0])
-def test_plant_substeps_keep_h_lambda_small_and_at_least_eight(vx):
-    ts = 0.05
+@pytest.mark.parametrize("vx, ts", [(0.2, 0.05), (1.0, 0.05), (5.0, 0.05), (14.0, 0.05), (30.0, 0.05), (30.0, 0.002)])
+def test_plant_substeps_keep_h_lambda_small_and_at_least_eight(vx, ts):
     n = plant_substeps(vx, ts)
     assert n >= 8 and (ts / n) * lateral_stiffness(vx) <= 0.05 + 1e-12
     assert n == 8 or (ts / (n - 1)) * lateral_stiffness(vx) > 0.05  # the fewest that do
@@ -265,19 +264,24 @@ def test_every_integrator_uses_the_given_vehicle():
     assert plant_substeps(3.0, 0.05, OTHER_CAR) == max(8, math.ceil(lateral_stiffness(3.0, OTHER_CAR)))
 
 
-@pytest.mark.parametrize("vx", [0.12, 0.9, 6.0, 14.0, 30.0])
-def test_plant_step_is_the_documented_number_of_rk4_steps(vx):
+# a sample time at which 14 m/s needs 65 sub-steps: one more than a power of two, rounded up to 128
+TS_65 = 64.5 * 0.05 / lateral_stiffness(14.0, OTHER_CAR)
+
+
+@pytest.mark.parametrize("vx, ts", [(0.12, 0.05), (0.9, 0.05), (6.0, 0.05), (14.0, 0.05), (30.0, 0.05),
+                                    (14.0, TS_65)])
+def test_plant_step_is_the_documented_number_of_rk4_steps(vx, ts):
     """plant_substeps rounded up to a power of two, of equal length: checked against RK4 written here."""
     z, u = np.array([0.0, 0.0, vx, 0.05, 0.0, 0.1]), np.array([0.02, 0.0])
-    n = 1 << (plant_substeps(vx, 0.05, OTHER_CAR) - 1).bit_length()
-    h, x = 0.05 / n, z.copy()
+    n = 1 << (plant_substeps(vx, ts, OTHER_CAR) - 1).bit_length()
+    h, x = ts / n, z.copy()
     for _ in range(n):
         k1 = _eq3_by_hand(x, u, OTHER_CAR)
         k2 = _eq3_by_hand(x + h / 2 * k1, u, OTHER_CAR)
         k3 = _eq3_by_hand(x + h / 2 * k2, u, OTHER_CAR)
         k4 = _eq3_by_hand(x + h * k3, u, OTHER_CAR)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    np.testing.assert_allclose(plant_step(z, u, 0.05, OTHER_CAR), x, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(plant_step(z, u, ts, OTHER_CAR), x, rtol=1e-12, atol=1e-13)
 
 
 def test_casadi_dm_and_mixed_arguments():

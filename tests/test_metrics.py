@@ -73,6 +73,10 @@ def test_steering_quality_each_rate_limit_on_its_own_and_ties():
     assert steering_quality(accel_only, **LIMITS)["rate_limit_steps"] == 1
     tie = np.array([[0.5 - 1e-6, 0.0]])  # exactly tol below the limit: counts
     assert steering_quality(tie, **LIMITS)["delta_limit_steps"] == 1
+    ties = np.array([[0.0, -6.0 + 1e-6], [0.0, 2.0 - 1e-6]])  # each acceleration bound, tol inside
+    assert steering_quality(ties, **LIMITS)["accel_limit_steps"] == 2
+    rate_ties = np.array([[0.0, 0.0], [0.2 - 1e-6, 0.0], [0.2 - 1e-6, 1.5 - 1e-6]])  # each rate, tol below
+    assert steering_quality(rate_ties, **LIMITS)["rate_limit_steps"] == 2
 
 
 def test_steering_quality_ignores_tiny_rate_wobbles_and_short_runs():

@@ -42,7 +42,7 @@ def test_reproduce_writes_every_figure_and_run(reproduced):
             assert im.size[0] > 300 and im.size[1] > 200
             coloured, dark = _ink(im)
         # not a blank canvas: plotted data in colour and labelled axes in black
-        assert coloured > 2e-3 and dark > 2e-3, (name, coloured, dark)
+        assert coloured > 2e-4 and dark > 2e-3, (name, coloured, dark)  # measured: 8e-4 to 1e-2, and 0 blank
     with Image.open(reproduced / "overtaking.gif") as gif:
         assert getattr(gif, "n_frames", 1) > 5
         gif.seek(0)

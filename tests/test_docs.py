@@ -79,12 +79,10 @@ def test_the_command_line_reference_covers_every_subcommand():
 
 
 def test_the_file_format_reference_covers_every_key(tmp_path):
-    import mpcbook.scenario
     from mpcbook import simulate
 
     text = (DOCS / "file-formats.md").read_text(encoding="utf-8")
-    extra = getattr(mpcbook.scenario, "_LPVMPC_EXTRA", {})  # options outside MPCParams's fields, while they exist
-    keys = [f.name for f in dataclasses.fields(MPCParams) if f.name != "extra"] + list(extra)
+    keys = [f.name for f in dataclasses.fields(MPCParams)]
     assert [k for k in keys if f"`{k}`" not in text] == []
     result = simulate("paper-obstacle", "lpvmpc", steps=2)
     data = result.to_dict()

@@ -1,5 +1,7 @@
 """The model of eq. (3) and its exact LPV embedding, eq. (12)-(13)."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -9,7 +11,17 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from mpcbook.lpv import continuous_matrices, discrete_matrices, scheduling
-from mpcbook.model import dynamics, euler_step, plant_step, simulate_inputs
+from mpcbook.model import (
+    dynamics,
+    euler_step,
+    lateral_stiffness,
+    plant_step,
+    plant_substeps,
+    rk4_step,
+    simulate_inputs,
+    slip_angles,
+    tyre_forces,
+)
 from mpcbook.params import VehicleParams
 
 finite = dict(allow_nan=False, allow_infinity=False)
@@ -133,3 +145,151 @@ def test_plant_stays_accurate_at_low_speed_where_euler_fails(vx):
 def test_plant_step_returns_finite_state():
     z = plant_step(np.array([0, 0, 10.0, 0, 0, 0]), np.array([0.3, -6.0]), 0.05)
     assert np.all(np.isfinite(z))
+
+
+@pytest.mark.parametrize("params", [VehicleParams(), VehicleParams(l_f=0.3, l_r=0.4, I_z=300.0, m=400.0),
+                                    VehicleParams(C_af=80_000.0, C_ar=60_000.0, l_f=1.6, l_r=0.9)])
+@pytest.mark.parametrize("vx", [0.05, 0.5, 3.0, 10.0, 40.0])
+def test_lateral_stiffness_bounds_the_lateral_block_of_eq_12(params, vx):
+    """The plant's sub-step rule rests on this bound: at least the sum of the absolute entries of the
+    (vy, omega) block of A_c at delta = 0 (so at least its spectral radius), and not loose by more
+    than the 2 |beta_f l_f - beta_r l_r| / vx that the triangle inequality in a46 can give away."""
+    A_c, _ = continuous_matrices([vx, 0.0, 0.0, 0.0], params)
+    block = A_c[np.ix_([3, 5], [3, 5])]
+    bound = lateral_stiffness(vx, params)
+    assert bound >= np.abs(block).sum() * (1 - 1e-12)
+    assert bound >= np.max(np.abs(np.linalg.eigvals(block)))
+    assert bound <= np.abs(block).sum() + 2 * abs(params.beta_f * params.l_f - params.beta_r * params.l_r) / vx + 1e-9
+    assert lateral_stiffness(-vx, params) == bound  # the magnitude of the speed counts
+
+
+def test_lateral_stiffness_at_standstill_uses_a_floor():
+    assert lateral_stiffness(0.0) == lateral_stiffness(1e-3) and math.isfinite(lateral_stiffness(0.0))
+
+
+@pytest.mark.parametrize("vx, ts", [(0.2, 0.05), (1.0, 0.05), (5.0, 0.05), (14.0, 0.05), (30.0, 0.05), (30.0, 0.002)])
+def test_plant_substeps_keep_h_lambda_small_and_at_least_eight(vx, ts):
+    n = plant_substeps(vx, ts)
+    assert n >= 8 and (ts / n) * lateral_stiffness(vx) <= 0.05 + 1e-12
+    assert n == 8 or (ts / (n - 1)) * lateral_stiffness(vx) > 0.05  # the fewest that do
+    assert plant_substeps(vx, ts, h_lambda=0.1) <= n and plant_substeps(vx, 2 * ts) >= n
+
+
+def test_scheduling_of_one_state_and_of_a_batch():
+    z, u = np.array([1, 2, 3, 4, 5, 6]), np.array([7, 8])  # integers: the schedule is float all the same
+    p = scheduling(z, u)
+    assert p.dtype == np.float64 and p.tolist() == [3.0, 4.0, 7.0, 5.0]  # (vx, vy, delta, psi)
+    Z, U = np.arange(18.0).reshape(3, 6), np.arange(6.0).reshape(3, 2)
+    P = scheduling(Z, U)
+    assert P.shape == (3, 4)
+    np.testing.assert_array_equal(P, np.column_stack([Z[:, 2], Z[:, 3], U[:, 0], Z[:, 4]]))
+    assert scheduling(z.tolist(), u.tolist()).tolist() == [3.0, 4.0, 7.0, 5.0]
+
+
+@pytest.mark.parametrize("vx", [0.0, float("nan"), float("inf")])
+def test_unusable_scheduled_speed_is_named(vx):
+    with pytest.raises(ValueError, match=r"^scheduled speed vx must be finite and non-zero, got"):
+        continuous_matrices([vx, 0.0, 0.0, 0.0])
+
+
+def test_negative_speed_is_a_valid_schedule_and_the_parameters_are_used():
+    A_c, _ = continuous_matrices([-5.0, 0.0, 0.0, 0.0])
+    assert A_c[3, 3] > 0  # the lateral damping changes sign with vx (eq. 12 divides by vx)
+    light = VehicleParams(m=1000.0)
+    _, B_light = continuous_matrices([10.0, 0.0, 0.2, 0.0], light)
+    assert B_light[3, 0] == pytest.approx(2 * light.C_af / 1000.0 * math.cos(0.2), rel=1e-15)
+
+
+def test_unknown_discretisation_is_named():
+    with pytest.raises(ValueError, match=r"^method must be 'euler' or 'zoh', not 'rk4'$"):
+        discrete_matrices([10.0, 0.0, 0.0, 0.0], 0.05, method="rk4")
+    with pytest.raises(ValueError, match=r"^method must be 'rk4' or 'euler', not 'zoh'$"):
+        simulate_inputs(np.array([0, 0, 10.0, 0, 0, 0]), np.zeros((1, 2)), 0.05, method="zoh")
+
+
+def test_discrete_matrices_use_the_vehicle_parameters():
+    p, params = [12.0, 0.1, 0.05, 0.2], VehicleParams(C_af=100_000.0, I_z=2000.0)
+    for method in ("euler", "zoh"):
+        A, B = discrete_matrices(p, 0.05, params, method=method)
+        _, B0 = discrete_matrices(p, 0.05, method=method)
+        A_c, B_c = continuous_matrices(p, params)
+        assert A.shape == (6, 6) and B.shape == (6, 2)
+        assert np.abs(B - B0).max() > 1e-3  # another front tyre, another input matrix
+        # both are first-order accurate in ts: A = I + ts A_c + O(ts^2)
+        np.testing.assert_allclose(A, np.eye(6) + 0.05 * A_c, atol=0.05**2 * np.abs(A_c @ A_c).max())
+
+
+OTHER_CAR = VehicleParams(C_af=90_000.0, C_ar=120_000.0, l_f=1.2, l_r=1.5, I_z=2200.0, m=1500.0)
+
+
+def _eq3_by_hand(z, u, P):
+    """Eq. (3) written out again, independently of mpcbook.model, for any vehicle."""
+    X, Y, vx, vy, psi, om = z
+    delta, a = u
+    Fyf = P.C_af * (delta - (vy + P.l_f * om) / vx)
+    Fyr = P.C_ar * (P.l_r * om - vy) / vx
+    return np.array([vx * math.cos(psi) - vy * math.sin(psi), vx * math.sin(psi) + vy * math.cos(psi),
+                     om * vy + a, -om * vx + 2 / P.m * (Fyf * math.cos(delta) + Fyr), om,
+                     2 / P.I_z * (P.l_f * Fyf - P.l_r * Fyr)])
+
+
+def test_every_integrator_uses_the_given_vehicle():
+    z, u = np.array([1.0, 2.0, 11.0, 0.4, 0.3, 0.2]), np.array([0.1, -1.0])
+    f = _eq3_by_hand(z, u, OTHER_CAR)
+    np.testing.assert_allclose(dynamics(z, u, OTHER_CAR), f, rtol=1e-13, atol=1e-12)
+    alpha_f, alpha_r = slip_angles(z, u, OTHER_CAR)
+    assert alpha_f == pytest.approx(0.1 - (0.4 + 1.2 * 0.2) / 11.0) and alpha_r == pytest.approx((1.5 * 0.2 - 0.4) / 11)
+    assert tyre_forces(z, u, OTHER_CAR) == pytest.approx((90_000.0 * alpha_f, 120_000.0 * alpha_r))
+    np.testing.assert_allclose(euler_step(z, u, 0.05, OTHER_CAR), z + 0.05 * f, rtol=1e-13, atol=1e-12)
+    k1 = f
+    k2 = _eq3_by_hand(z + 0.01 * k1, u, OTHER_CAR)
+    k3 = _eq3_by_hand(z + 0.01 * k2, u, OTHER_CAR)
+    k4 = _eq3_by_hand(z + 0.02 * k3, u, OTHER_CAR)
+    np.testing.assert_allclose(rk4_step(z, u, 0.02, OTHER_CAR), z + 0.02 / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+                               rtol=1e-13, atol=1e-12)
+    U = np.tile(u, (4, 1))
+    exact = [z]
+    for _ in range(4):
+        exact.append(solve_ivp(lambda t, x: _eq3_by_hand(x, u, OTHER_CAR), (0, 0.05), exact[-1], method="DOP853",
+                               rtol=1e-12, atol=1e-12).y[:, -1])
+    np.testing.assert_allclose(simulate_inputs(z, U, 0.05, OTHER_CAR), exact, atol=1e-8)
+    np.testing.assert_allclose(plant_step(z, u, 0.05, OTHER_CAR), exact[1], atol=1e-8)
+    euler = [z]
+    for _ in range(4):
+        euler.append(euler[-1] + 0.05 * _eq3_by_hand(euler[-1], u, OTHER_CAR))
+    np.testing.assert_allclose(simulate_inputs(z, U, 0.05, OTHER_CAR, method="euler"), euler, rtol=1e-12, atol=1e-11)
+    # integer data are read as floats
+    np.testing.assert_allclose(simulate_inputs(np.array([0, 0, 10, 0, 0, 0]), np.array([[0, 1]]), 0.05, method="euler"),
+                               [[0, 0, 10, 0, 0, 0], [0.5, 0, 10.05, 0, 0, 0]], rtol=1e-15)
+    assert plant_substeps(3.0, 0.05, OTHER_CAR) == max(8, math.ceil(lateral_stiffness(3.0, OTHER_CAR)))
+
+
+# a sample time at which 14 m/s needs 65 sub-steps: one more than a power of two, rounded up to 128
+TS_65 = 64.5 * 0.05 / lateral_stiffness(14.0, OTHER_CAR)
+
+
+@pytest.mark.parametrize("vx, ts", [(0.12, 0.05), (0.9, 0.05), (6.0, 0.05), (14.0, 0.05), (30.0, 0.05),
+                                    (14.0, TS_65)])
+def test_plant_step_is_the_documented_number_of_rk4_steps(vx, ts):
+    """plant_substeps rounded up to a power of two, of equal length: checked against RK4 written here."""
+    z, u = np.array([0.0, 0.0, vx, 0.05, 0.0, 0.1]), np.array([0.02, 0.0])
+    n = 1 << (plant_substeps(vx, ts, OTHER_CAR) - 1).bit_length()
+    h, x = ts / n, z.copy()
+    for _ in range(n):
+        k1 = _eq3_by_hand(x, u, OTHER_CAR)
+        k2 = _eq3_by_hand(x + h / 2 * k1, u, OTHER_CAR)
+        k3 = _eq3_by_hand(x + h / 2 * k2, u, OTHER_CAR)
+        k4 = _eq3_by_hand(x + h * k3, u, OTHER_CAR)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(plant_step(z, u, ts, OTHER_CAR), x, rtol=1e-12, atol=1e-13)
+
+
+def test_casadi_dm_and_mixed_arguments():
+    z, u = np.array([0.0, 0.0, 9.0, 0.2, 0.1, 0.05]), np.array([0.05, 0.5])
+    dm = dynamics(ca.DM(z), ca.DM(u))
+    assert isinstance(dm, ca.DM)
+    np.testing.assert_allclose(np.array(dm).ravel(), dynamics(z, u), rtol=1e-14)
+    us = ca.SX.sym("u", 2)  # a numeric state with a symbolic input gives a symbol
+    f = ca.Function("f", [us], [dynamics(z, us)])
+    np.testing.assert_allclose(np.array(f(u)).ravel(), dynamics(z, u), rtol=1e-14)
+    assert isinstance(dynamics(z, u), np.ndarray)

@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 from mpcbook.constraints import (
     Obstacle,
     free_side,
+    in_road_band,
     lateral_error,
+    obstacle_clearance,
     road_halfspaces,
     side_gaps,
     tangent_halfspace,
@@ -125,6 +127,45 @@ def test_tangent_halfspaces_equal_the_scalar_construction_row_by_row(cx, cy, r, 
         tangent_halfspaces(ob, X, Y, psi, 0, margin)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-50, 50, **finite), st.floats(-50, 50, **finite), st.floats(0.1, 5, **finite),
+       st.sampled_from([1, -1]), st.integers(1, 12), st.integers(0, 2**31 - 1))
+def test_tangent_rows_lie_exactly_radius_plus_margin_from_the_centre(cx, cy, r, side, n, seed):
+    """The geometry of eq. (8) measured directly: each row's line is at distance r + margin from the
+    centre (to rounding), its normal is a unit vector pointing away from the disc, within the tilt cap
+    of the free side's road normal, and the line touches the enlarged circle."""
+    rng = np.random.default_rng(seed)
+    ob = Obstacle(cx, cy, r)
+    X, Y = cx + rng.uniform(-3 * r - 5, 3 * r + 5, n), cy + rng.uniform(-3 * r - 5, 3 * r + 5, n)
+    psi, margin = rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n)
+    a, b, c = tangent_halfspaces(ob, X, Y, psi, side, margin)
+    np.testing.assert_allclose(np.hypot(a, b), 1.0, rtol=0, atol=1e-14)
+    # signed distance of the centre to the line a X + b Y = c: exactly -(r + margin), on the unsafe side
+    np.testing.assert_allclose(a * cx + b * cy - c, -(r + margin), rtol=0, atol=1e-12 * (1 + abs(cx) + abs(cy)))
+    tilt = np.arccos(np.clip(side * (-a * np.sin(psi) + b * np.cos(psi)), -1, 1))  # angle to the free normal
+    assert np.all(tilt <= math.radians(60.0) + 1e-9)
+    for i in range(n):
+        hs = tangent_halfspace(ob, X[i], Y[i], psi[i], side, margin[i])
+        assert hs.value(cx, cy) == pytest.approx(-(r + margin[i]), abs=1e-12 * (1 + abs(cx) + abs(cy)))
+        touch = np.array(hs.touch)
+        assert math.hypot(*(touch - ob.center)) == pytest.approx(r + margin[i], rel=1e-12)
+
+
+def test_tangent_on_a_straight_road_by_hand():
+    """Road along +X, disc of radius 1 (+ 0.25 margin) at the origin, pass on the left."""
+    ob = Obstacle(0.0, 0.0, 1.0)
+    beside = tangent_halfspace(ob, 0.0, -0.5, 0.0, +1, margin=0.25)  # reference point level with the centre
+    assert (beside.a, beside.b, beside.c) == pytest.approx((0.0, 1.0, 1.25), abs=1e-15)  # Y >= 1.25
+    assert beside.touch == pytest.approx((0.0, 1.25), abs=1e-15)
+    a, b, c = tangent_halfspaces(ob, np.array([0.0, 0.625, 5.0]), np.zeros(3), np.zeros(3), +1, 0.25)
+    # 0.625 m past the centre: sin(phi) = 0.625 / 1.25 = 1/2, the normal tilted 30 degrees forward
+    np.testing.assert_allclose(a, [0.0, 0.5, math.sin(math.radians(60))], atol=1e-15)
+    np.testing.assert_allclose(b, [1.0, math.cos(math.radians(30)), 0.5], atol=1e-15)
+    np.testing.assert_allclose(c, [1.25, 1.25, 1.25], atol=1e-15)  # the centre is at the origin
+    right = tangent_halfspace(ob, 0.0, 0.5, 0.0, -1)  # pass on the right: -Y >= 1
+    assert (right.a, right.b, right.c) == pytest.approx((0.0, -1.0, 1.0), abs=1e-15)
+
+
 def test_horizon_window_slices_inside_the_road_and_holds_the_last_row_past_it():
     ref = np.arange(60.0).reshape(10, 6)
     for k in range(12):
@@ -145,3 +186,57 @@ def test_free_side_is_the_wider_gap_either_way():
     assert free_side(Obstacle(20.0, 2.5, 1.0), ref, 1.0, 4.0) == -1  # obstacle on the left half
     left, right = side_gaps(Obstacle(20.0, 0.0, 3.0), ref, 2.0, 2.0)
     assert left < 0 and right < 0  # blocked road
+
+
+def test_road_band_membership_is_inclusive_at_both_edges():
+    X = np.array([0.0, 0.0, 0.0, 0.0, 3.0])
+    Y = np.array([2.0, -1.0, 2.0 + 1e-9, -1.0 - 1e-9, 0.5])
+    inside = in_road_band(X, Y, np.zeros(5), np.zeros(5), np.zeros(5), 1.0, 2.0)
+    assert inside.tolist() == [True, True, False, False, True]
+
+
+def test_lateral_error_is_the_same_for_casadi_symbols():
+    import casadi as ca
+
+    X, Y, psi = ca.SX.sym("X"), ca.SX.sym("Y"), ca.SX.sym("psi")
+    f = ca.Function("e", [X, Y, psi], [lateral_error(X, Y, 1.0, -2.0, psi)])
+    for x, y, p in ((3.0, 4.0, 0.3), (-1.0, 0.5, -2.0), (0.0, 0.0, math.pi)):
+        assert float(f(x, y, p)) == pytest.approx(lateral_error(x, y, 1.0, -2.0, p), abs=1e-14)
+    assert lateral_error(1.0, 5.0, 1.0, 2.0, math.pi / 2) == pytest.approx(0.0, abs=1e-15)  # ahead, on the line
+    assert lateral_error(0.0, 2.0, 1.0, 2.0, math.pi / 2) == pytest.approx(1.0)  # left of a road along +Y is -X
+
+
+def test_obstacle_clearance_and_plain_form():
+    ob = Obstacle(3.0, 4.0, 1.5)
+    assert obstacle_clearance(0.0, 0.0, ob) == pytest.approx(3.5)
+    np.testing.assert_allclose(obstacle_clearance(np.array([0.0, 3.0]), np.array([0.0, 4.0]), ob, margin=0.5),
+                               [3.0, -2.0])
+    assert ob.to_dict() == {"x": 3.0, "y": 4.0, "radius": 1.5}
+    assert all(type(v) is float for v in Obstacle(np.int64(1), np.float32(2), 3).to_dict().values())
+    np.testing.assert_array_equal(ob.center, [3.0, 4.0])
+
+
+def test_side_gaps_with_a_margin_and_a_tie_passes_left():
+    s = np.linspace(0, 40, 81)
+    ref = kinematic_reference(s, np.zeros_like(s), 0.05)
+    ob = Obstacle(20.0, 0.0, 1.0)
+    assert side_gaps(ob, ref, 2.0, 2.0, margin=0.25) == pytest.approx((0.75, 0.75))
+    assert free_side(ob, ref, 2.0, 2.0) == 1  # equal gaps: left
+    assert free_side(Obstacle(20.0, -0.01, 1.0), ref, 2.0, 2.0) == 1  # a hair to the right: pass left
+    assert free_side(Obstacle(20.0, 0.01, 1.0), ref, 2.0, 2.0) == -1
+    # measured at the reference point nearest to the centre: a road along +Y with the disc to its left
+    up = kinematic_reference(np.zeros_like(s), s, 0.05)
+    assert side_gaps(Obstacle(-0.5, 20.0, 1.0), up, 1.0, 3.0) == pytest.approx((1.5, 1.5 - 1.0))
+
+
+def test_tangent_tilt_cap_and_side_are_parameters():
+    ob = Obstacle(0.0, 0.0, 1.0)
+    hs = tangent_halfspace(ob, 5.0, 0.0, 0.0, +1, max_tilt=math.radians(30.0))  # far past: the cap holds
+    assert (hs.a, hs.b) == pytest.approx((0.5, math.cos(math.radians(30.0))), abs=1e-15)
+    a, b, _ = tangent_halfspaces(ob, np.array([-5.0]), np.zeros(1), np.zeros(1), -1, max_tilt=math.radians(30.0))
+    assert (a[0], b[0]) == pytest.approx((-0.5, -math.cos(math.radians(30.0))), abs=1e-15)
+    for bad in (0, 2):
+        with pytest.raises(ValueError, match=r"^side must be \+1 \(left\) or -1 \(right\)$"):
+            tangent_halfspace(ob, 0.0, 0.0, 0.0, bad)
+        with pytest.raises(ValueError, match=r"^side must be \+1 \(left\) or -1 \(right\)$"):
+            tangent_halfspaces(ob, np.zeros(1), np.zeros(1), np.zeros(1), bad)

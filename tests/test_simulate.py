@@ -1,6 +1,9 @@
 """The closed loop and result.json (docs/file-formats.md), with simple test-double controllers."""
 
+import dataclasses
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -8,8 +11,7 @@ from scipy.integrate import solve_ivp
 
 from mpcbook.constraints import Obstacle, lateral_error
 from mpcbook.controllers.base import ControlProblem, ControlStep
-from mpcbook.metrics import dense_path, path_clearance, polyline_violation
-from mpcbook.model import dynamics
+from mpcbook.model import dynamics, plant_step
 from mpcbook.params import MPCParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.simulate import run_closed_loop
@@ -45,23 +47,54 @@ def _problem(obstacles=()):
                           obstacles=tuple(obstacles), mpc=MPCParams())
 
 
+RESULT_KEYS = {"scenario", "controller", "solver", "ts", "horizon", "obstacles", "road", "time", "states", "inputs",
+               "reference", "solve_time_s", "status", "summary", "interrupted", "settings", "plans"}
+SUMMARY_KEYS = {"steps", "failures", "collision", "min_clearance_m", "max_road_violation_m", "rms_position_error_m",
+                "solve_time_s", "clearance_per_obstacle_m", "status_counts", "max_road_violation_path_m", "steering"}
+
+
 def test_result_layout_and_replay(tmp_path):
     problem = _problem([Obstacle(30.0, 4.0, 0.5)])
     z0 = np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
     res = run_closed_loop(problem, PurePursuit(problem), z0, 60, scenario="t")
     path = res.to_json(tmp_path / "r" / "result.json")
     d = json.loads(path.read_text())
+    assert set(d) == RESULT_KEYS and set(d["summary"]) == SUMMARY_KEYS
     K = d["summary"]["steps"]
-    assert K == 60
+    assert K == 60 and d["summary"]["failures"] == 0 and d["status"] == ["optimal"] * K
     assert len(d["states"]) == K + 1 and len(d["reference"]) == K + 1 and len(d["time"]) == K + 1
     assert len(d["inputs"]) == K and len(d["status"]) == K and len(d["solve_time_s"]) == K
-    for key in ("scenario", "controller", "solver", "ts", "horizon", "obstacles", "summary"):
-        assert key in d
-    for key in ("steps", "failures", "collision", "min_clearance_m", "max_road_violation_m",
-                "rms_position_error_m", "solve_time_s"):
-        assert key in d["summary"]
+    assert (d["scenario"], d["controller"], d["solver"], d["ts"], d["horizon"]) == ("t", "pursuit", "none", 0.05, 8)
+    assert d["obstacles"] == [{"x": 30.0, "y": 4.0, "radius": 0.5}] and d["interrupted"] is False
+    assert d["road"] == {"width_right": 2.0, "width_left": 2.0}
+    np.testing.assert_allclose(d["time"], 0.05 * np.arange(K + 1), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(d["reference"], problem.reference[: K + 1])
+    assert d["states"][0] == z0.tolist()
+    # the summary's solve times are those of the steps: min, max, middle value and mean recomputed here
+    t = sorted(d["solve_time_s"])
+    assert d["summary"]["solve_time_s"] == {"mean": pytest.approx(sum(t) / K, rel=1e-12),
+                                            "median": pytest.approx((t[K // 2 - 1] + t[K // 2]) / 2, rel=1e-12),
+                                            "min": t[0], "max": t[-1]}
+    assert all(x > 0 for x in t)
+    # each step's plan: the controller's predicted (X, Y), N + 1 rows (the test double predicts standing still)
+    assert len(d["plans"]) == K
+    for k, plan in enumerate(d["plans"]):
+        assert np.array(plan).shape == (9, 2) and plan == [d["states"][k][:2]] * 9
+    # every controller setting of the run, with the box actually used
+    m = problem.mpc
+    fields = {f.name for f in dataclasses.fields(MPCParams)} - {"extra"}
+    assert set(d["settings"]) == fields | {"position_bounds"}
+    assert d["settings"]["horizon"] == 8 and d["settings"]["ts"] == 0.05
+    assert d["settings"]["Q"] == list(m.Q) and d["settings"]["delta_max"] == m.delta_max
+    assert d["settings"]["position_bounds"] == [None, None, None, None]  # +-inf has no JSON form: null
+    # the steering figures of the applied inputs
+    U = np.array(d["inputs"])
+    steering = d["summary"]["steering"]
+    assert steering["peak_abs_delta_rad"] == pytest.approx(np.abs(U[:, 0]).max(), rel=1e-15)
+    assert steering["delta_limit_steps"] == int(np.sum(np.abs(U[:, 0]) >= m.delta_max - 1e-6))
+    assert steering["accel_limit_steps"] == int(np.sum((U[:, 1] <= m.a_min + 1e-6) | (U[:, 1] >= m.a_max - 1e-6)))
     # replaying the inputs with an independent accurate ODE solver reproduces the states
-    S, U = np.array(d["states"]), np.array(d["inputs"])
+    S = np.array(d["states"])
     z = S[0]
     for k, u in enumerate(U):
         z = solve_ivp(lambda t, x, u=u: dynamics(x, u), (0, d["ts"]), z, method="DOP853",
@@ -92,32 +125,6 @@ def test_summary_is_rederived_from_raw_data():
     assert res.summary["rms_position_error_m"] == pytest.approx(rms, rel=1e-12)
 
 
-def test_clearance_sees_a_cut_between_samples():
-    """A straight path whose samples clear the disc but whose chord cuts it."""
-    states = np.array([[0, 0.5, 14.0, 0, 0, 0], [0.7, 0.5, 14.0, 0, 0, 0]], dtype=float)
-    ob = Obstacle(0.35, 0.0, np.hypot(0.35, 0.5) - 1e-3)  # both samples 1 mm outside
-    sample_clear = np.hypot(states[:, 0] - ob.x, states[:, 1] - ob.y) - ob.radius
-    assert np.all(sample_clear > 0)
-    assert path_clearance(states[:, :2], [ob])[0] < -0.1
-
-
-def test_dense_path_matches_solve_ivp():
-    z0, u = np.array([0, 0, 12.0, 0.2, 0.1, 0.3]), np.array([0.2, -1.0])
-    P = dense_path(np.array([z0, z0]), np.array([u]), 0.05, points=16)
-    n = len(P) - 1  # sub-intervals chosen for accuracy at this speed (at least 16)
-    assert n >= 16
-    sol = solve_ivp(lambda t, x: dynamics(x, u), (0, 0.05), z0, method="DOP853", rtol=1e-12, atol=1e-12,
-                    dense_output=True)
-    np.testing.assert_allclose(P[:-1], sol.sol(np.linspace(0, 0.05, n + 1)[:-1]).T, atol=1e-9)
-
-
-def test_polyline_violation_signs():
-    road = np.column_stack([np.linspace(0, 10, 11), np.zeros(11)])
-    assert polyline_violation(np.array([[5.0, 1.9], [5.0, -0.9]]), road, 1.0, 2.0) == 0.0
-    assert polyline_violation(np.array([[5.0, 2.5]]), road, 1.0, 2.0) == pytest.approx(0.5)
-    assert polyline_violation(np.array([[5.0, -1.25]]), road, 1.0, 2.0) == pytest.approx(0.25)
-
-
 def test_controller_exception_is_recorded_and_handled():
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, fail_at={3, 4}), np.array([0, 0, 10.0, 0, 0, 0]), 10)
@@ -129,7 +136,41 @@ def test_controller_exception_is_recorded_and_handled():
     assert res.inputs[3][1] == pytest.approx(max(-6.0, res.inputs[2][1] - 1.5))
 
 
-def test_interrupt_keeps_completed_steps(tmp_path):
+class CtrlC(PurePursuit):
+    """Presses Ctrl-C (a real SIGINT to this process) ``presses`` times while computing step ``at``."""
+
+    def __init__(self, problem, at, presses=1):
+        super().__init__(problem)
+        self.at, self.presses = at, presses
+
+    def step(self, k, z, u_prev):
+        if k == self.at:
+            for _ in range(self.presses):
+                os.kill(os.getpid(), signal.SIGINT)
+        return super().step(k, z, u_prev)
+
+
+def test_ctrl_c_finishes_the_current_step_and_keeps_every_completed_one(tmp_path):
+    problem = _problem()
+    before = signal.getsignal(signal.SIGINT)
+    res = run_closed_loop(problem, CtrlC(problem, at=7), np.array([0, 0, 10.0, 0, 0, 0]), 30)
+    # the step during which Ctrl-C came is completed and kept, then the loop stops
+    assert res.interrupted and res.summary["steps"] == 8 and len(res.states) == 9 and len(res.status) == 8
+    assert signal.getsignal(signal.SIGINT) is before  # the loop's own handler is removed again
+    d = json.loads(res.to_json(tmp_path / "result.json").read_text())
+    assert d["interrupted"] is True and len(d["inputs"]) == 8 and len(d["states"]) == 9
+
+
+def test_a_second_ctrl_c_stops_at_once_and_keeps_the_steps_before():
+    problem = _problem()
+    before = signal.getsignal(signal.SIGINT)
+    res = run_closed_loop(problem, CtrlC(problem, at=5, presses=2), np.array([0, 0, 10.0, 0, 0, 0]), 30)
+    # the second press interrupts step 5 itself: steps 0-4 are kept, consistent
+    assert res.interrupted and res.summary["steps"] == 5 and len(res.states) == 6 and len(res.inputs) == 5
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_keyboard_interrupt_from_the_controller_keeps_completed_steps(tmp_path):
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, interrupt_at=7), np.array([0, 0, 10.0, 0, 0, 0]), 30)
     assert res.interrupted and res.summary["steps"] == 7 and len(res.states) == 8
@@ -137,31 +178,162 @@ def test_interrupt_keeps_completed_steps(tmp_path):
     assert d["interrupted"] is True and len(d["inputs"]) == 7
 
 
+class NaNAt(PurePursuit):
+    """Returns a NaN steering angle at the given steps."""
+
+    def __init__(self, problem, at):
+        super().__init__(problem)
+        self.at = set(at)
+
+    def step(self, k, z, u_prev):
+        out = super().step(k, z, u_prev)
+        if k in self.at:
+            out.u = np.array([np.nan, out.u[1]])
+        return out
+
+
+def test_a_non_finite_input_never_reaches_the_plant():
+    problem = _problem()
+    seen = []
+
+    def plant(z, u, ts, params):
+        seen.append(np.array(u, dtype=float))
+        return plant_step(z, u, ts, params)
+
+    res = run_closed_loop(problem, NaNAt(problem, {4}), np.array([0, 0, 10.0, 0, 0, 0]), 8, plant=plant)
+    assert all(np.all(np.isfinite(u)) for u in seen) and len(seen) == 8
+    assert res.status[4] == "solver_error" and res.status.count("solver_error") == 1
+    assert "non-finite" in res.infos[4]["exception"]
+    # the emergency input: the steering of step 3 kept, braking by the rate limit
+    assert res.inputs[4][0] == res.inputs[3][0]
+    assert res.inputs[4][1] == pytest.approx(max(problem.mpc.a_min, res.inputs[3][1] - problem.mpc.da_max))
+    np.testing.assert_array_equal(np.array(seen), res.inputs)
+
+
+def test_checkpoint_holds_the_completed_steps_during_the_run(tmp_path):
+    problem = _problem()
+    ckpt = tmp_path / "out" / "result.json"
+    read = {}
+
+    class Reader(PurePursuit):
+        def step(self, k, z, u_prev):
+            if k in (49, 50, 99, 101):  # the checkpoint is written after steps 49 and 99
+                read[k] = json.loads(ckpt.read_text()) if ckpt.exists() else None
+            return super().step(k, z, u_prev)
+
+    res = run_closed_loop(problem, Reader(problem), np.array([0, 0, 10.0, 0, 0, 0]), 105, checkpoint=ckpt)
+    assert read[49] is None  # nothing before 50 steps
+    assert read[50]["summary"]["steps"] == 50 and len(read[50]["states"]) == 51
+    assert read[99]["summary"]["steps"] == 50 and read[101]["summary"]["steps"] == 100
+    np.testing.assert_array_equal(read[101]["states"], res.states[:101])  # the same data, not a copy of it
+    assert json.loads(ckpt.read_text()) == json.loads(json.dumps(res.to_dict()))  # final write at the end
+    assert not ckpt.with_suffix(".json.tmp").exists()  # written atomically
+
+
+def test_checkpoint_survives_a_crash_of_the_plant(tmp_path):
+    """An internal error ends the run, but the steps up to the last checkpoint are on disk."""
+    problem = _problem()
+    ckpt = tmp_path / "result.json"
+
+    def plant(z, u, ts, params):
+        if z[0] > 35.0:
+            raise RuntimeError("plant crashed")
+        return plant_step(z, u, ts, params)
+
+    with pytest.raises(RuntimeError, match="plant crashed"):
+        run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 100, plant=plant,
+                        checkpoint=ckpt)
+    d = json.loads(ckpt.read_text())
+    assert d["summary"]["steps"] == 50 and d["interrupted"] is False
+
+
+def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 5)
+    res.summary["rms_position_error_m"] = float("nan")
+    res.solve_time_s[2] = float("inf")
+    res.infos[1]["solver_time_s"] = np.float64("nan")
+    text = res.to_json(tmp_path / "result.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    d = json.loads(text)
+    assert d["obstacles"] == [] and d["summary"]["min_clearance_m"] is None and d["summary"]["collision"] is False
+    assert d["summary"]["clearance_per_obstacle_m"] == []
+    assert d["summary"]["rms_position_error_m"] is None and d["solve_time_s"][2] is None
+    assert d["solver_own_time_s"] == [None] * 5  # the test double reports no solver time; the NaN one is null too
+    assert d["solve_time_s"][1] == res.solve_time_s[1]
+
+
 def test_plant_leaving_its_domain_ends_the_run_without_nan(tmp_path):
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, brake=True), np.array([0, 0, 3.0, 0, 0, 0]), 60)
-    assert res.terminated and "vx" in res.terminated
-    assert res.summary["steps"] < 60
+    K = res.summary["steps"]
+    assert res.terminated.startswith(f"step {K}: plant speed vx fell to ") and "m/s (< 0.1)" in res.terminated
+    assert K < 60 and len(res.inputs) == len(res.status) == len(res.plans) == len(res.infos) == K
     assert np.all(np.isfinite(res.states)) and np.all(res.states[:, 2] >= 0.1)
     text = res.to_json(tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
+    d = json.loads(text)
+    assert d["terminated"] == res.terminated and len(d["states"]) == K + 1 and len(d["inputs"]) == K
 
 
-def test_polyline_violation_equals_brute_force_on_wiggly_roads():
-    def brute(P, R, wr, wl):
-        a, d = R[:-1], np.diff(R, axis=0)
-        rel = P[:, None, :] - a[None]
-        t = np.clip(np.einsum("mij,ij->mi", rel, d) / np.einsum("ij,ij->i", d, d), 0, 1)
-        gap = rel - t[..., None] * d[None]
-        dist = np.hypot(gap[..., 0], gap[..., 1])
-        j, r = dist.argmin(1), np.arange(len(P))
-        signed = np.sign(d[j, 0] * rel[r, j, 1] - d[j, 1] * rel[r, j, 0]) * dist[r, j]
-        return max(0.0, (signed - wl).max(), (-wr - signed).max())
+class Chatty(PurePursuit):
+    """Returns solver details of every kind; only plain numbers, strings and flags are kept."""
 
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        s = np.cumsum(rng.uniform(0.1, 2.0, 200))  # uneven spacing, tight and loose wiggles
-        road = np.column_stack([s, 5 * np.sin(s / rng.uniform(2, 20))])
-        pts = road[rng.integers(0, 200, 1500)] + rng.normal(0, rng.uniform(0.5, 6), (1500, 2))
-        wr, wl = rng.uniform(0.5, 3, 2)
-        assert polyline_violation(pts, road, wr, wl) == pytest.approx(brute(pts, road, wr, wl), abs=1e-12)
+    def step(self, k, z, u_prev):
+        out = super().step(k, z, u_prev)
+        out.info = {"iterations": np.int64(7), "objective": np.float32(0.5), "slack": 1.25, "kind": "warm",
+                    "retried": True, "error": None, "count": 3, "plan": np.zeros(3), "rows": [1, 2],
+                    "groups": {"a": 1}}
+        return out
+
+
+def test_step_details_are_kept_as_plain_values():
+    problem = _problem()
+    res = run_closed_loop(problem, Chatty(problem), np.array([0, 0, 10.0, 0, 0, 0]), 2)
+    assert res.infos[1] == {"iterations": 7, "objective": 0.5, "slack": 1.25, "kind": "warm", "retried": True,
+                            "error": None, "count": 3}
+    assert type(res.infos[1]["iterations"]) is int and type(res.infos[1]["objective"]) is float
+    json.dumps(res.to_dict(), allow_nan=False)
+
+
+def test_a_run_past_the_end_of_the_road_holds_the_last_reference_row():
+    s = np.linspace(0, 12, 25)
+    problem = ControlProblem(reference=kinematic_reference(s, 0 * s, 0.05), width_right=2.0, width_left=2.0,
+                             mpc=MPCParams())
+
+    class Bare:  # a controller with no solver attribute
+        name = "bare"
+
+        def step(self, k, z, u_prev):
+            return ControlStep(u=np.zeros(2), status="optimal", predicted_states=np.tile(z, (9, 1)),
+                               predicted_inputs=np.zeros((8, 2)))
+
+    res = run_closed_loop(problem, Bare(), problem.reference[0].copy(), 30)
+    assert res.solver == "" and len(res.reference) == 31
+    np.testing.assert_array_equal(res.reference[:25], problem.reference)
+    np.testing.assert_array_equal(res.reference[25:], np.tile(problem.reference[-1], (6, 1)))
+
+
+def test_a_failed_steps_plan_is_the_measured_state_held():
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem, fail_at={2}), np.array([0, 0, 10.0, 0, 0, 0]), 4)
+    np.testing.assert_array_equal(res.plans[2], np.tile(res.states[2, :2], (9, 1)))
+    assert res.infos[2] == {"exception": "RuntimeError: solver exploded"}
+
+
+def test_progress_bar_on_stderr(capsys):
+    problem = _problem()
+    run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 6, scenario="demo",
+                    progress=True)
+    err = capsys.readouterr().err
+    frames = err.split("\r")[1:]
+    assert frames[0].startswith("demo pursuit [####    ") and " 1/6 optimal " in frames[0]  # 1/6 of 24
+    assert frames[-1].startswith("demo pursuit [" + "#" * 24 + "] 6/6 optimal ") and frames[-1].endswith(" s\n")
+    assert not err.endswith("\n\n")  # one line end, no blank line after the bar
+    run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3, progress=True)
+    assert capsys.readouterr().err.split("\r")[-1].startswith("run pursuit [" + "#" * 24 + "] 3/3")
+    run_closed_loop(problem, PurePursuit(problem, interrupt_at=2), np.array([0, 0, 10.0, 0, 0, 0]), 5, progress=True)
+    err = capsys.readouterr().err
+    assert err.startswith("\rrun pursuit [####    ") and " 1/5 " in err and err.endswith(" s\n")  # line closed
+    run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3)
+    assert capsys.readouterr().err == ""  # quiet by default

@@ -136,6 +136,47 @@ def test_every_backend_equals_the_readable_problem_on_every_step(name):
         assert gap < 1e-6, (other, gap)
 
 
+def test_matrix_condensing_equals_the_scalar_one(monkeypatch):
+    """Beyond FUSED_HORIZON the condensing is written on CasADi's matrix symbols (MX) instead of scalar ones
+    (SX): the same H, f, G, bounds and prediction, to rounding, on the QPs of a closed loop."""
+    import mpcbook.controllers.backends.condensed as condensed
+
+    scalar, matrix, checked = None, None, 0
+    for _, ctrl, out in replay("paper-obstacle", steps=60):
+        qp = ctrl.last_qp
+        if scalar is None:
+            scalar = condensed.CondensedQP(ctrl.algorithm.layout)
+            monkeypatch.setattr(condensed, "FUSED_HORIZON", 0)
+            matrix = condensed.CondensedQP(ctrl.algorithm.layout)
+            assert scalar.symbol is not matrix.symbol
+        a, b = scalar.fill(qp), matrix.fill(qp)
+        for x, y in zip(a[:5], b[:5], strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * (1 + np.abs(x).max()))
+        assert a[5] == pytest.approx(b[5], rel=1e-12)
+        u = out.predicted_inputs.ravel()
+        np.testing.assert_allclose(scalar.states(u), matrix.states(u), atol=1e-10)
+        checked += 1
+    assert checked == 60
+
+
+@pytest.mark.slow
+def test_a_long_horizon_condensed_on_matrix_symbols_gives_the_readable_plan():
+    """N = 24 (beyond FUSED_HORIZON: the condensing is not fused into the stage kernel): DAQP's plan is the
+    readable problem's on every step of 80 samples of paper-obstacle."""
+    from mpcbook.controllers.backends.condensed import FUSED_HORIZON
+
+    sc = load_scenario("paper-obstacle")
+    problem = sc.control_problem(sc.mpc.with_(horizon=24))
+    assert problem.mpc.horizon > FUSED_HORIZON
+    ctrl = LPVMPC(problem)
+    daqp = make_controller("lpvmpc", problem, solver="daqp").backend
+    assert daqp.fused is None
+    ctrl.policy.backend = lockstep = Lockstep(ctrl.backend, [daqp])
+    res = run_closed_loop(problem, ctrl, sc.initial_state, 80)
+    assert res.summary["failures"] == 0 and lockstep.solved == 80
+    assert lockstep.worst[daqp.name] < 1e-6
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", [s for s in BACKENDS if s != "osqp"])
 def test_closed_loop_of_every_backend_equals_the_readable_one(solver):

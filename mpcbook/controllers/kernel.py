@@ -87,10 +87,10 @@ class Kernel:
     ----------
     name : str
         What it computes (a prefix of the compiled function's name).
-    x : casadi.SX
+    x : casadi.SX or casadi.MX
         The input symbol (a column vector).
-    y : casadi.SX
-        The output expression (a column vector).
+    y : casadi.SX or casadi.MX
+        The output expression (a column vector), of the same kind.
 
     Attributes
     ----------
@@ -104,7 +104,7 @@ class Kernel:
 
     builds = 0
 
-    def __init__(self, name: str, x: ca.SX, y: ca.SX) -> None:
+    def __init__(self, name: str, x: ca.SX | ca.MX, y: ca.SX | ca.MX) -> None:
         draft = ca.Function(name, [x], [ca.densify(y)])
         key = name + "_" + hashlib.sha256((draft.serialize() + ca.__version__).encode()).hexdigest()[:20]
         self.function = ca.Function(key, [x], [ca.densify(y)])

@@ -61,6 +61,8 @@ _DAQP_TEXT = {1: "daqp: solved", 2: "daqp: solved (soft constraints violated)", 
 _INF = 1e30
 #: DAQP's primal feasibility tolerance.
 DAQP_TOLERANCE = 1e-9
+#: Longest horizon condensed in scalar expressions and fused into the stage kernel (module notes).
+FUSED_HORIZON = 16
 
 
 def daqp_status(exitflag: int) -> str:
@@ -100,6 +102,8 @@ class CondensedQP:
         self.specs = [("H", (n, n)), ("f", (n,)), ("G", (self.m, n)), ("lower", (n + self.m,)),
                       ("upper", (n + self.m,)), ("constant", (1,)), ("M", (N + 1, 6, self.nu + 1))]
         self.fields = field_layout(self.specs)
+        #: scalar expressions (SX, fused into the stage kernel) up to FUSED_HORIZON, matrix ones (MX) beyond
+        self.symbol = ca.SX if N <= FUSED_HORIZON else ca.MX
         self._kernel: Kernel | None = None  # built on first need: a fused stage kernel makes it unnecessary
         self._last: dict | None = None
 
@@ -114,7 +118,7 @@ class CondensedQP:
     def kernel(self) -> Kernel:
         """The condensing alone, on a stage QP's flat vector (for QPs not made by a fused kernel)."""
         if self._kernel is None:
-            x = ca.SX.sym("stage", sum(f.size for f in self.stage.values()))
+            x = self.symbol.sym("stage", sum(f.size for f in self.stage.values()))
             out = self.outputs({name: _sx_view(x, f) for name, f in self.stage.items()})
             self._kernel = Kernel("mpcbook_condensed", x, ca.vertcat(*[out[name] for name, _ in self.specs]))
         return self._kernel
@@ -132,7 +136,8 @@ class CondensedQP:
         B = [ca.reshape(q["B"][12 * i:12 * (i + 1)], 2, 6).T for i in range(N)]
         c = [q["c"][i, :].T for i in range(N)]
         # prediction: z_i = Gamma_i u + g_i, M_i = [Gamma_i | g_i]
-        M = [ca.horzcat(ca.SX(6, self.nu), q["z0"])]
+        T = self.symbol  # casadi.SX (fused, short horizons) or casadi.MX (long ones)
+        M = [ca.horzcat(T(6, self.nu), q["z0"])]
         for i in range(N):
             nxt = ca.mtimes(A[i], M[i])
             nxt[:, 2 * i:2 * i + 2] += B[i]
@@ -142,8 +147,8 @@ class CondensedQP:
         g = [Mi[:, -1] for Mi in M]
         z_ref = [q["z_ref"][i, :].T for i in range(N + 1)]
         # (14a): H = 2 (Gamma' W Gamma + R) (+) 2 rho_2 I (+) 0, f = 2 Gamma' W (g - z_ref) (+) rho_1 (+) rho_tr
-        H = ca.SX(n, n)
-        f = ca.SX(n, 1)
+        H = T(n, n)
+        f = T(n, 1)
         constant = ca.sumsqr(ca.DM(np.sqrt(L.W[0])) * (q["z0"] - z_ref[0]))
         for i in range(1, N + 1):
             e = g[i] - z_ref[i]
@@ -159,10 +164,10 @@ class CondensedQP:
             f[self.nu + self.n_s + k] = L.trust_weight
         rows, lower, upper = [], [], []
 
-        def add(row: ca.SX, lo, hi) -> None:
+        def add(row, lo, hi) -> None:
             """One block of rows ``lo <= row x <= hi`` (a number as a bound holds for every row)."""
             k = row.shape[0]
-            rows.append(ca.horzcat(row, ca.SX(k, n - row.shape[1])) if row.shape[1] < n else row)
+            rows.append(ca.horzcat(row, T(k, n - row.shape[1])) if row.shape[1] < n else row)
             lower.append(_column(lo, k))
             upper.append(_column(hi, k))
 
@@ -190,27 +195,28 @@ class CondensedQP:
                 a, b = q["obs_a"][j, i - 1], q["obs_b"][j, i - 1]
                 row = a * Gam[i][0, :] + b * Gam[i][1, :]
                 if L.soft:
-                    slack = ca.SX(1, n - self.nu)
+                    slack = np.zeros((1, n - self.nu))
                     slack[0, j * N + i - 1] = 1.0
-                    row = ca.horzcat(row, slack)
+                    row = ca.horzcat(row, ca.DM(slack))
                 add(row, q["obs_c"][j, i - 1] - a * g[i][0] - b * g[i][1], _INF)
         # rate limits (Sec. IV): u_0 against u_{k-1}, then u_i - u_{i-1}
         D = np.eye(self.nu)
         D[np.arange(2, self.nu), np.arange(0, self.nu - 2)] = -1.0
         rate = np.tile(L.input_rate, N)
-        shift = ca.vertcat(q["u_prev"], ca.SX(self.nu - 2, 1))
-        add(ca.SX(D), shift - ca.DM(rate), shift + ca.DM(rate))
+        shift = ca.vertcat(q["u_prev"], T(self.nu - 2, 1))
+        add(T(ca.DM(D)), shift - ca.DM(rate), shift + ca.DM(rate))
         # scheduling trust region: (vx, vy, psi) of steps 1..N-1 and delta of steps 0..N-1
         if L.has_trust_region:
             n_tr = 3 * (N - 1) + N
             state_rows = [Gam[i][list(TRUST_STATES), :] for i in range(1, N)]
             free = [g[i][list(TRUST_STATES)] for i in range(1, N)]
-            G_tr = ca.vertcat(*state_rows, ca.SX(np.eye(self.nu)[0::2])) if N > 1 else ca.SX(np.eye(self.nu)[0::2])
+            steer = T(ca.DM(np.eye(self.nu)[0::2]))
+            G_tr = ca.vertcat(*state_rows, steer) if N > 1 else steer
             centre = ca.vertcat(*[q["trust_states"][i, :].T - free[i - 1] for i in range(1, N)],
                                 q["trust_inputs"]) if N > 1 else q["trust_inputs"]
             radius = ca.DM(np.concatenate([np.tile(L.trust_radius, N - 1), np.full(N, L.trust_region)]))
             if L.trust_soft:
-                t_cols = ca.horzcat(ca.SX(n_tr, self.n_s), ca.SX(np.eye(n_tr)))
+                t_cols = ca.horzcat(T(n_tr, self.n_s), T(ca.DM(np.eye(n_tr))))
                 add(ca.horzcat(G_tr, -t_cols), -_INF, centre + radius)  # z - t <= centre + r
                 add(ca.horzcat(G_tr, t_cols), centre - radius, _INF)  # z + t >= centre - r
             else:
@@ -242,17 +248,17 @@ class CondensedQP:
         return M[:, :, :self.nu] @ u + M[:, :, -1]
 
 
-def _row_major(matrix: ca.SX) -> ca.SX:
+def _row_major(matrix):
     """A matrix's entries row after row (NumPy's order), as a column."""
     return ca.vec(matrix.T)
 
 
-def _column(value, rows: int) -> ca.SX:
+def _column(value, rows: int):
     """A bound as a column of ``rows`` entries (a number is repeated)."""
-    if isinstance(value, (ca.SX, ca.DM)):
+    if isinstance(value, (ca.SX, ca.MX, ca.DM)):
         value = ca.vec(value)
         return value if value.shape[0] == rows else ca.repmat(value, rows, 1)
-    return ca.SX(ca.DM(np.full(rows, float(value))))
+    return ca.DM(np.full(rows, float(value)))
 
 
 def _flatten(qp: StageQP, fields: dict) -> np.ndarray:
@@ -287,8 +293,8 @@ class CondensedDAQPBackend:
         self._daqp = daqp
         self.layout = layout
         self.qp = CondensedQP(layout)
-        #: the condensing, for :class:`~..algorithm1.Algorithm1` to fuse into its compiled kernel
-        self.fused = self.qp
+        #: the condensing, for :class:`~..algorithm1.Algorithm1` to fuse into its compiled kernel (short horizons)
+        self.fused = self.qp if self.qp.symbol is ca.SX else None
         # (DAQP regularises a singular Hessian, a soft trust region's slacks, by itself: eps_prox < 0)
         self.settings = {"primal_tol": tolerance, "iter_limit": 2000}
         self._model = None

@@ -1,35 +1,48 @@
-"""Shared machinery of the exercise checks: seeded cases, plain-words failures, array comparison.
+"""Shared machinery of the exercise checks: seeded cases, the guarded call, plain-words comparison.
 
 A chapter's check (for example :func:`mpcbook.exercises.check_lpv_matrices`) calls the
-student's function on seeded cases and compares the answer with the package. It either
-returns a :class:`CheckResult` (passed) or raises :class:`ExerciseFailure` whose message
-says, in plain words, which case, which entry and by how much the answer is wrong. A stub
-that still raises ``NotImplementedError`` raises :class:`ExerciseNotAttempted` instead, and
-:func:`run_check` turns that into a printed hint, so a chapter with unfilled stubs still
-executes top to bottom.
+student's function on seeded cases and compares the answer with values it computes
+*independently* of the code the exercise asks for: identities and properties the answer
+must satisfy, another formulation (SciPy, CasADi's derivatives, cases built so that the
+answer is known), or stored values (:mod:`._data`). It either returns a
+:class:`CheckResult` (passed) or raises :class:`ExerciseFailure` whose message says, in
+one short paragraph, which case, which term or entry and by how much the answer is wrong
+before it gives a hint. A stub that still raises ``NotImplementedError`` raises
+:class:`ExerciseNotAttempted`, and :func:`run_check` prints a note instead, so a chapter
+with unfilled stubs still executes top to bottom.
 
-Writing a new check (chapters 4, 5, 7 ...)::
+Every call of the student's function goes through :func:`call_student`, which runs it
+under the exercise's call guard (:mod:`._guard`).
 
-    from ._checks import CheckResult, ExerciseFailure, assert_close, call_student, seeded_rng
+Writing a new check::
 
+    from ._checks import CheckResult, assert_close, call_student, seeded_rng
+    from ._registry import Exercise, exercise_check
+
+    EXERCISES = (Exercise("9.1", "something", "my_something", "check_something", points=2,
+                          forbidden=("mpcbook.somewhere.something",)),)
+
+    @exercise_check
     def check_something(student_function, seed=0, cases=50) -> CheckResult:
         rng = seeded_rng(seed)
         for case in range(cases):
             x = rng.uniform(-1, 1, 3)
             got = call_student(student_function, x, what="something(x)")
-            assert_close(got, expected(x), what="something(x)", case=f"case {case}, x = {x}")
+            assert_close(got, property_of(x), what="something(x)", case=f"case {case}, x = {x}")
         return CheckResult("check_something", cases, seed)
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from ..params import INPUT_NAMES, STATE_NAMES
+from ..params import INPUT_NAMES, STATE_NAMES, VehicleParams
+from ._guard import watch
+from ._results import CheckResult, ExerciseFailure, ExerciseNotAttempted, paragraph
 
 __all__ = [
     "ExerciseFailure",
@@ -38,6 +51,8 @@ __all__ = [
     "seeded_rng",
     "random_states",
     "random_inputs",
+    "random_vehicles",
+    "vehicle_text",
     "call_student",
     "as_array",
     "assert_close",
@@ -50,45 +65,6 @@ __all__ = [
 
 #: Names of the rows of ``z_dot = f(z, u)`` (eq. 3), for messages about a wrong entry.
 DERIVATIVE_NAMES: tuple[str, ...] = tuple(f"{name}_dot" for name in STATE_NAMES)
-
-
-class ExerciseFailure(AssertionError):
-    """The student's answer is wrong; the message says where and by how much."""
-
-
-class ExerciseNotAttempted(ExerciseFailure):
-    """The student's function still raises ``NotImplementedError``."""
-
-
-@dataclass(frozen=True)
-class CheckResult:
-    """A passed check.
-
-    Attributes
-    ----------
-    name : str
-        Name of the check function.
-    cases : int
-        Number of seeded cases the answer was compared on.
-    seed : int
-        Seed of the case generator (re-run with the same seed to reproduce).
-    note : str
-        Anything worth telling the student beyond "passed".
-    """
-
-    name: str
-    cases: int
-    seed: int
-    note: str = ""
-
-    @property
-    def passed(self) -> bool:
-        """Always ``True``: a failed check raises instead of returning."""
-        return True
-
-    def __str__(self) -> str:
-        text = f"PASSED {self.name}: {self.cases} seeded cases agree (seed {self.seed})."
-        return f"{text} {self.note}" if self.note else text
 
 
 def seeded_rng(seed: int) -> np.random.Generator:
@@ -118,6 +94,31 @@ def random_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.column_stack([rng.uniform(-0.59, 0.59, n), rng.uniform(-6.0, 2.0, n)])
 
 
+def random_vehicles(rng: np.random.Generator, n: int) -> list[VehicleParams]:
+    """``n`` seeded cars unlike Table I: wheelbase 2.2-3.2 m, the centre of gravity at 35-65 % of it,
+    mass 900-2600 kg, yaw inertia ``m k^2`` with ``k`` in 1.0-1.6 m, stiffnesses 60-250 kN/rad.
+
+    The checks of model-dependent exercises pass these to the student's function beside
+    Table I, so that no function prebuilt for Table I's car can answer them.
+    """
+    cars = []
+    for _ in range(n):
+        L, share = rng.uniform(2.2, 3.2), rng.uniform(0.35, 0.65)
+        m = rng.uniform(900.0, 2600.0)
+        cars.append(replace(VehicleParams(), l_f=share * L, l_r=(1.0 - share) * L, m=m,
+                            I_z=m * rng.uniform(1.0, 1.6) ** 2, C_af=rng.uniform(6e4, 2.5e5),
+                            C_ar=rng.uniform(6e4, 2.5e5)))
+    return cars
+
+
+def vehicle_text(params: VehicleParams) -> str:
+    """``"Table I"`` or the parameters of another car, for a message."""
+    if params == VehicleParams():
+        return "Table I"
+    return (f"a car with m = {params.m:.0f} kg, I_z = {params.I_z:.0f} kg m^2, l_f = {params.l_f:.3f} m, "
+            f"l_r = {params.l_r:.3f} m, C_af = {params.C_af:.4g} N/rad, C_ar = {params.C_ar:.4g} N/rad")
+
+
 def describe(values: Any, names: Sequence[str] | None = None) -> str:
     """A short readable form of a vector, e.g. ``X=1.2, Y=-3, vx=10``."""
     v = np.atleast_1d(np.asarray(values, dtype=float))
@@ -127,17 +128,23 @@ def describe(values: Any, names: Sequence[str] | None = None) -> str:
 
 
 def call_student(function: Callable[..., Any], *args: Any, what: str) -> Any:
-    """Call the student's function, translating its exceptions into plain words.
+    """Call the student's function under the exercise's call guard, translating its exceptions.
 
-    ``NotImplementedError`` becomes :class:`ExerciseNotAttempted`; any other exception
-    becomes :class:`ExerciseFailure` naming the call ``what`` and the original error.
+    ``NotImplementedError`` becomes :class:`ExerciseNotAttempted`; a call into a package
+    function the exercise forbids raises the guard's :class:`ExerciseFailure`; any other
+    exception becomes :class:`ExerciseFailure` naming the call ``what`` and the original error.
     """
     if not callable(function):
         raise ExerciseFailure(f"expected a function for {what}, got {type(function).__name__}")
     try:
-        return function(*args)
+        return watch(function, *args)
+    except ExerciseFailure:
+        raise
     except NotImplementedError as err:
         raise ExerciseNotAttempted(f"{what} is not implemented yet (it raised NotImplementedError)") from err
+    except TypeError as err:
+        raise ExerciseFailure(f"{what} raised TypeError: {err}. Check that your function takes the arguments "
+                              "the exercise statement lists, in that order.") from err
     except Exception as err:  # the student's bug, reported rather than crashing the check
         raise ExerciseFailure(f"{what} raised {type(err).__name__}: {err}") from err
 
@@ -219,17 +226,23 @@ def assert_close(got: Any, expected: Any, *, what: str, case: str = "", rtol: fl
 
 def run_check(check: Callable[..., CheckResult], student_function: Callable[..., Any],
               **kwargs: Any) -> CheckResult | None:
-    """Run a check from a chapter cell: a stub prints how to proceed instead of failing.
+    """Run a check from a chapter cell and print one short paragraph: passed, not attempted, or what is wrong.
 
-    Returns the :class:`CheckResult` (and prints it) when the answer passes, prints a
-    hint and returns ``None`` when the stub still raises ``NotImplementedError``, and lets
-    :class:`ExerciseFailure` propagate (with its explanation) when the answer is wrong.
+    Returns the :class:`CheckResult` when the answer passes and ``None`` otherwise; a wrong
+    answer prints the check's explanation, never a traceback.
     """
+    exercise = getattr(check, "exercise", None)
+    label = f"exercise {exercise.number}" if exercise else check.__name__
     try:
         result = check(student_function, **kwargs)
     except ExerciseNotAttempted as err:
-        print(f"Not attempted yet: {err}.\nFill in the function in the cell above, run it, then run "
-              f"this cell again (it calls mpcbook.exercises.{check.__name__}).")
+        off = f" While it runs your function, the check switches off {', '.join(exercise.forbidden)}." \
+            if exercise else ""
+        print(paragraph(f"{err}. Fill in the function in the cell above, run it, then run this cell again "
+                        f"(it calls mpcbook.exercises.{check.__name__}).{off}", f"Not attempted yet ({label}): "))
         return None
-    print(result)
+    except ExerciseFailure as err:
+        print(paragraph(str(err), f"NOT YET ({label}): "))
+        return None
+    print(paragraph(str(result)))
     return result

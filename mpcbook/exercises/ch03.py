@@ -4,6 +4,12 @@
   first-point convention of :mod:`mpcbook.reference`: ``psi_ref_0 = 2 psi_ref_1 - psi_ref_2``).
 * :func:`check_road_halfspaces`: the two half-spaces of eq. (6) describing the band of eq. (5).
 * :func:`check_tangent_halfspace`: the tangent half-space of eq. (8) on the free side.
+
+Where the expected values come from: the heading is built a second way, as the first
+segment's direction plus the running sum of the turning angles between segments (which is
+continuous by construction); the half-spaces are tested on points whose lateral offset is
+known because the check placed them; the tangent by its properties (it excludes the disc,
+touches the circle, on the free side, on the lateral line through the reference point).
 """
 
 from __future__ import annotations
@@ -13,11 +19,23 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..constraints import Obstacle, lateral_error, tangent_halfspace
-from ..reference import kinematic_reference
+from ..constraints import Obstacle
 from ._checks import CheckResult, ExerciseFailure, as_array, call_student, seeded_rng
+from ._registry import Exercise, exercise_check
 
 __all__ = ["check_heading_reference", "check_road_halfspaces", "check_tangent_halfspace"]
+
+#: Chapter 3's exercises; ``forbidden`` names the package code each answer may not call.
+EXERCISES = (
+    Exercise("3.1", "heading reference", "my_heading_reference", "check_heading_reference", points=2,
+             forbidden=("mpcbook.reference",)),
+    Exercise("3.2", "road half-spaces", "my_road_halfspaces", "check_road_halfspaces", points=2,
+             forbidden=("mpcbook.constraints.road_halfspaces", "mpcbook.constraints.lateral_error",
+                        "mpcbook.constraints.in_road_band", "mpcbook.controllers")),
+    Exercise("3.3", "tangent half-space", "my_tangent_halfspace", "check_tangent_halfspace", points=3,
+             forbidden=("mpcbook.constraints.tangent_halfspace", "mpcbook.constraints.tangent_halfspaces",
+                        "mpcbook.constraints.TangentHalfspace", "mpcbook.controllers")),
+)
 
 
 def _test_roads(rng: np.random.Generator) -> list[tuple[str, np.ndarray, np.ndarray]]:
@@ -37,6 +55,14 @@ def _test_roads(rng: np.random.Generator) -> list[tuple[str, np.ndarray, np.ndar
     return roads
 
 
+def _heading_by_turns(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Heading of each point: first segment's direction plus the summed turns between segments."""
+    d = np.diff(x) + 1j * np.diff(y)
+    psi = np.angle(d[0]) + np.concatenate([[0.0], np.cumsum(np.angle(d[1:] / d[:-1]))])  # points 1 .. n-1
+    return np.concatenate([[2.0 * psi[0] - psi[1]], psi])
+
+
+@exercise_check
 def check_heading_reference(student_function: Callable, seed: int = 0) -> CheckResult:
     """Check ``student_function(x, y) -> psi_ref`` (rad, shape (n,)) against eq. (9).
 
@@ -48,7 +74,7 @@ def check_heading_reference(student_function: Callable, seed: int = 0) -> CheckR
     for name, x, y in roads:
         what = f"psi_ref(x, y) on {name}"
         got = as_array(call_student(student_function, x.copy(), y.copy(), what=what), x.shape, what)
-        expected = kinematic_reference(x, y, 0.05)[:, 4]
+        expected = _heading_by_turns(x, y)
         err = got - expected
         bad = np.abs(err) > 1e-9
         if not np.any(bad):
@@ -70,6 +96,7 @@ def check_heading_reference(student_function: Callable, seed: int = 0) -> CheckR
     return CheckResult("check_heading_reference", len(roads), seed)
 
 
+@exercise_check
 def check_road_halfspaces(student_function: Callable, seed: int = 0, cases: int = 100,
                           points: int = 60) -> CheckResult:
     """Check ``student_function(X_ref, Y_ref, psi_ref, R1, R2) -> (G, h)`` of eq. (6).
@@ -105,7 +132,7 @@ def check_road_halfspaces(student_function: Callable, seed: int = 0, cases: int 
             wrong = np.nonzero(holds != should_hold)[0]
             if wrong.size:
                 j = int(wrong[0])
-                e = float(lateral_error(P[j, 0], P[j, 1], Xr, Yr, psir))
+                e = float(e_set[j])  # the lateral offset the check gave the point
                 where = f"{abs(e):.3g} m to the {'left' if e > 0 else 'right'} of the reference line"
                 verdict = "inside the band but violates" if should_hold else "outside the band but satisfies"
                 raise ExerciseFailure(
@@ -115,6 +142,7 @@ def check_road_halfspaces(student_function: Callable, seed: int = 0, cases: int 
     return CheckResult("check_road_halfspaces", cases, seed)
 
 
+@exercise_check
 def check_tangent_halfspace(student_function: Callable, seed: int = 0, cases: int = 100) -> CheckResult:
     """Check ``student_function(obstacle, X_ref, Y_ref, psi_ref, side) -> (a, b, c)`` of eq. (8).
 
@@ -159,12 +187,10 @@ def check_tangent_halfspace(student_function: Callable, seed: int = 0, cases: in
         if side * float(n_left @ (touch - obs.center)) <= 0:
             raise ExerciseFailure(f"Your tangent touches the circle at ({touch[0]:.4g}, {touch[1]:.4g}), on the "
                                   f"wrong side of the road ({case}): the car must pass on the free side.")
-        expected = tangent_halfspace(obs, float(ref[0]), float(ref[1]), psir, side)
-        if np.hypot(*(touch - np.array(expected.touch))) > 1e-7 * (1.0 + obs.radius):
-            offset = float(t @ (touch - ref))
+        offset = float(t @ (touch - ref))  # along the road from the reference point: 0 on the lateral line
+        if abs(offset) > 1e-7 * (1.0 + obs.radius):
             raise ExerciseFailure(
-                f"Your tangent touches the circle at ({touch[0]:.4g}, {touch[1]:.4g}), {offset:+.3g} m along "
-                f"the road from the reference point; the construction touches it at "
-                f"({expected.touch[0]:.4g}, {expected.touch[1]:.4g}), where the line through the reference "
-                f"point perpendicular to psi_ref meets the circle on the free side ({case}).")
+                f"Your tangent touches the circle at ({touch[0]:.4g}, {touch[1]:.4g}), {offset:+.3g} m along the "
+                "road from the reference point; the construction touches it on the lateral line through the "
+                f"reference point (perpendicular to psi_ref), on the free side ({case}).")
     return CheckResult("check_tangent_halfspace", cases, seed)

@@ -5,6 +5,12 @@
   the chord cannot enter the obstacle's disc (the sampling margin).
 * :func:`check_admissible_input`: an input clipped to the bounds of Table II and the rate
   limits of Sec. IV around the previously applied input (what every step returns).
+
+Where the expected values come from: the objective is one block-diagonal quadratic form
+of the stacked errors and inputs (:mod:`._quadratic`), and a wrong one is probed term by
+term; the chord radius and the admissible input are checked by their defining properties
+(the worst chord just touches the disc; the input satisfies every limit and no admissible
+input is closer to the requested one).
 """
 
 from __future__ import annotations
@@ -14,35 +20,37 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..controllers.nmpc import admissible_input
-from ..params import MPCParams
-from ._checks import (
-    INPUT_NAMES,
-    CheckResult,
-    ExerciseFailure,
-    as_array,
-    assert_close,
-    call_student,
-    random_inputs,
-    random_states,
-    seeded_rng,
-)
+from ..params import INPUT_NAMES, MPCParams
+from ._checks import CheckResult, ExerciseFailure, as_array, call_student, random_inputs, random_states, seeded_rng
+from ._quadratic import first_wrong_term, quadratic_cost
+from ._registry import Exercise, exercise_check
 
 __all__ = ["check_nmpc_cost", "check_chord_radius", "check_admissible_input"]
 
+#: Chapter 4's exercises; ``forbidden`` names the package code each answer may not call.
+EXERCISES = (
+    Exercise("4.1", "the objective", "my_nmpc_cost", "check_nmpc_cost", points=2,
+             forbidden=("mpcbook.controllers", "mpcbook.comparison")),
+    Exercise("4.2", "the chord radius", "my_chord_radius", "check_chord_radius", points=2,
+             forbidden=("mpcbook.controllers",)),
+    Exercise("4.3", "an admissible input", "my_admissible_input", "check_admissible_input", points=2,
+             forbidden=("mpcbook.controllers",)),
+)
 
-def _cost(Z, U, Z_ref, Q, R, P):
-    N = U.shape[0]
-    E = Z - Z_ref
-    stage = sum(E[i] @ Q @ E[i] + U[i] @ R @ U[i] for i in range(N))
-    return float(stage + E[N] @ P @ E[N])
+
+def _spd(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
+    """A random symmetric positive definite n x n weight with off-diagonal entries."""
+    L = rng.normal(0.0, 1.0, (n, n))
+    return scale * (L @ L.T / n + 0.2 * np.eye(n))
 
 
+@exercise_check
 def check_nmpc_cost(student_function: Callable, seed: int = 0, cases: int = 30) -> CheckResult:
     """Check ``student_function(Z, U, Z_ref, Q, R, P) -> J`` against eq. (11a).
 
     ``Z`` and ``Z_ref`` are (N + 1, 6) (rows ``z_{0|k} .. z_{N|k}``), ``U`` is (N, 2),
-    ``Q``, ``P`` are 6 x 6 and ``R`` 2 x 2. ``J = ||z_N - z_ref_N||_P^2 + sum_{i=0}^{N-1}
+    ``Q``, ``P`` are 6 x 6 and ``R`` 2 x 2 (the paper's diagonal weights in case 0, full
+    symmetric positive definite ones after). ``J = ||z_N - z_ref_N||_P^2 + sum_{i=0}^{N-1}
     ||z_i - z_ref_i||_Q^2 + ||u_i||_R^2`` with ``||x||_W^2 = x' W x``. Relative tolerance 1e-9.
     """
     rng = seeded_rng(seed)
@@ -54,34 +62,23 @@ def check_nmpc_cost(student_function: Callable, seed: int = 0, cases: int = 30) 
         U = random_inputs(rng, N)
         if case == 0:  # the paper's weights
             Q, R, P = mpc.Q_matrix, mpc.R_matrix, mpc.P_matrix
-        else:  # distinct weights, so every mix-up shows
-            Q = np.diag(rng.uniform(0.5, 10.0, 6))
-            R = np.diag(rng.uniform(0.05, 1.0, 2))
-            P = np.diag(rng.uniform(11.0, 30.0, 6))
+        else:  # distinct full weights, so every mix-up shows
+            Q, R, P = _spd(rng, 6, 3.0), _spd(rng, 2, 0.5), _spd(rng, 6, 20.0)
         what = "J(Z, U, Z_ref, Q, R, P)"
-        got = as_array(call_student(student_function, Z.copy(), U.copy(), Z_ref.copy(), Q.copy(), R.copy(),
-                                    P.copy(), what=what), (), what)
-        expected = _cost(Z, U, Z_ref, Q, R, P)
+
+        def J(E: np.ndarray, inputs: np.ndarray, Q=Q, R=R, P=P, Z_ref=Z_ref, what=what) -> float:
+            return float(as_array(call_student(student_function, Z_ref + E, inputs.copy(), Z_ref.copy(), Q.copy(),
+                                               R.copy(), P.copy(), what=what), (), what))
+
+        got = J(Z - Z_ref, U)
+        expected = quadratic_cost(Z - Z_ref, U, Q, R, P)
         if abs(got - expected) <= 1e-9 * (1.0 + abs(expected)):
             continue
-        E = Z - Z_ref
-        hints = {
-            "the terminal term uses Q instead of P": _cost(Z, U, Z_ref, Q, R, Q),
-            "the terminal term ||z_N - z_ref_N||_P^2 is missing": _cost(Z, U, Z_ref, Q, R, 0 * P),
-            "the input term ||u_i||_R^2 is missing": _cost(Z, U, Z_ref, Q, 0 * R, P),
-            "the stage sum runs to N (z_N counted with Q as well as with P)":
-                _cost(Z, U, Z_ref, Q, R, P) + float(E[N] @ Q @ E[N]),
-            "the norms are not squared (sqrt(x' W x) instead of x' W x)":
-                sum(math.sqrt(E[i] @ Q @ E[i]) + math.sqrt(U[i] @ R @ U[i]) for i in range(N))
-                + math.sqrt(E[N] @ P @ E[N]),
-            "the stage sum skips i = 0 (z_0 is fixed, but the paper's sum starts at i = 0)":
-                _cost(Z, U, Z_ref, Q, R, P) - float(E[0] @ Q @ E[0] + U[0] @ R @ U[0]),
-        }
-        reason = next((h for h, v in hints.items() if abs(got - v) <= 1e-9 * (1.0 + abs(v))), None)
+        reason = first_wrong_term(J, N, Q, R, P)
         msg = f"{what} is {got:.10g}, expected {expected:.10g} (case {case}, N = {N})"
-        raise ExerciseFailure(f"{msg}: {reason}." if reason else
-                              f"{msg}. Eq. (11a): sum over i = 0..N-1 of (z_i - z_ref_i)' Q (z_i - z_ref_i) + "
-                              "u_i' R u_i, plus (z_N - z_ref_N)' P (z_N - z_ref_N).")
+        formula = ("Eq. (11a): the sum over i = 0..N-1 of (z_i - z_ref_i)' Q (z_i - z_ref_i) + u_i' R u_i, plus "
+                   "(z_N - z_ref_N)' P (z_N - z_ref_N).")
+        raise ExerciseFailure(f"{msg}: {reason} {formula}" if reason else f"{msg}. {formula}")
     return CheckResult("check_nmpc_cost", cases, seed)
 
 
@@ -91,6 +88,7 @@ def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
     return float(np.hypot(*(a + t * d - c)))
 
 
+@exercise_check
 def check_chord_radius(student_function: Callable, seed: int = 0, cases: int = 200) -> CheckResult:
     """Check ``student_function(r, L) -> R``: the sampling margin's enlarged radius.
 
@@ -132,12 +130,35 @@ def check_chord_radius(student_function: Callable, seed: int = 0, cases: int = 2
     return CheckResult("check_chord_radius", cases, seed)
 
 
+def _admissible_problem(u: np.ndarray, got: np.ndarray, u_prev: np.ndarray, mpc: MPCParams) -> str:
+    """What is wrong with ``got`` as the admissible input closest to ``u`` (``""`` when nothing is)."""
+    tol = 1e-12
+    limits = {"Table II's input bounds": (mpc.input_lower, mpc.input_upper),
+              "the rate limits around u_prev (Sec. IV)": (u_prev - mpc.input_rate, u_prev + mpc.input_rate)}
+    for j, name in enumerate(INPUT_NAMES):
+        for label, (lo, hi) in limits.items():
+            if got[j] < lo[j] - tol or got[j] > hi[j] + tol:
+                return (f"the applied {name} = {got[j]:.6g} lies outside {label}, [{lo[j]:.6g}, {hi[j]:.6g}]: "
+                        f"apply both limits at once.")
+        if abs(got[j] - u[j]) > tol:  # clipped: it must sit on a limit it could not pass towards u
+            towards = np.sign(u[j] - got[j])
+            blocked = any(got[j] + towards * 1e-9 > hi[j] if towards > 0 else got[j] + towards * 1e-9 < lo[j]
+                          for lo, hi in limits.values())
+            if not blocked:
+                return (f"the applied {name} = {got[j]:.6g} is clipped further than needed: the requested "
+                        f"{u[j]:.6g} is closer and still within both limits in that direction.")
+    return ""
+
+
+@exercise_check
 def check_admissible_input(student_function: Callable, seed: int = 0, cases: int = 300) -> CheckResult:
     """Check ``student_function(u, u_prev, mpc) -> u_applied`` (rad, m/s^2), shape (2,).
 
     The applied input is ``u`` clipped to ``[input_lower, input_upper]`` (Table II) and to
-    ``[u_prev - input_rate, u_prev + input_rate]`` (Sec. IV), both at once. ``u_prev`` is
-    always admissible itself; ``u`` may be far outside (a failed solve's plan).
+    ``[u_prev - input_rate, u_prev + input_rate]`` (Sec. IV), both at once: it must satisfy
+    every limit, and each entry must equal the requested one unless a limit stops it on the
+    way (to 1e-12). ``u_prev`` is always admissible itself; ``u`` may be far outside (a failed
+    solve's plan).
     """
     rng = seeded_rng(seed)
     mpc = MPCParams()
@@ -148,16 +169,7 @@ def check_admissible_input(student_function: Callable, seed: int = 0, cases: int
             u = rng.uniform(-3, 3, 2) * np.array([mpc.delta_max, 6.0])  # far outside
         what = "admissible(u, u_prev, mpc)"
         got = as_array(call_student(student_function, u.copy(), u_prev.copy(), mpc, what=what), (2,), what)
-        expected = admissible_input(u, u_prev, mpc)
-        rate_only = np.clip(u, u_prev - mpc.input_rate, u_prev + mpc.input_rate)
-        box_only = np.clip(u, mpc.input_lower, mpc.input_upper)
-        hint = ""
-        if np.allclose(got, rate_only) and not np.allclose(rate_only, expected):
-            hint = "you applied the rate limits but not the input bounds of Table II."
-        elif np.allclose(got, box_only) and not np.allclose(box_only, expected):
-            hint = "you applied the input bounds but not the rate limits around u_prev (Sec. IV)."
-        case_text = (f"case {case}: u = [{u[0]:.4g} rad, {u[1]:.4g} m/s^2], "
-                     f"u_prev = [{u_prev[0]:.4g} rad, {u_prev[1]:.4g} m/s^2]")
-        assert_close(got, expected, what=what, case=case_text, rtol=0.0, atol=1e-12, row_names=INPUT_NAMES,
-                     hint=hint)
+        if problem := _admissible_problem(u, got, u_prev, mpc):
+            raise ExerciseFailure(f"{what} (case {case}: u = [{u[0]:.4g} rad, {u[1]:.4g} m/s^2], u_prev = "
+                                  f"[{u_prev[0]:.4g} rad, {u_prev[1]:.4g} m/s^2]): {problem}")
     return CheckResult("check_admissible_input", cases, seed)

@@ -1,60 +1,104 @@
 """Checks for chapter 7, linearised stability with python-control.
 
 * :func:`check_critical_euler_speed`: the speed below which forward Euler at ``ts`` makes the
-  lateral modes unstable (NOTES.md item 11), by a root finder.
+  lateral modes unstable (docs/paper-notes.md, euler-low-speed), by a root finder.
 * :func:`check_finite_horizon_gain`: the unconstrained MPC's gain ``K_0`` by backward Riccati
   recursion (``u_0 = -K_0 e_0``).
 * :func:`check_understeer_gradient`: ``K_us`` of the bicycle model of eq. (3), for Table I and
   for seeded other cars, understeering and oversteering.
+
+Where the expected values come from: the critical speed by its defining property (the
+spectral radius of the Euler step matrix of the lateral block crosses 1 there, and is above
+1 at every lower speed); the gain from the stacked least squares of the whole horizon, solved
+by QR (a formulation without the recursion); the understeer
+gradient from steady cornering of the linear lateral model (the change of the steady
+steering angle with the lateral acceleration on a fixed circle).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 
-from ..analysis import critical_euler_speed, finite_horizon_gain, lateral_matrices, understeer_gradient
-from ..params import VehicleParams
-from ._checks import CheckResult, ExerciseFailure, as_array, assert_close, call_student, seeded_rng
+from ..analysis import lateral_matrices, tracking_error_model
+from ..params import MPCParams, VehicleParams
+from ._checks import (
+    CheckResult,
+    ExerciseFailure,
+    as_array,
+    assert_close,
+    call_student,
+    random_vehicles,
+    seeded_rng,
+    vehicle_text,
+)
+from ._registry import Exercise, exercise_check
+from .ch01 import lateral_euler_factor
 
 __all__ = ["check_critical_euler_speed", "check_finite_horizon_gain", "check_understeer_gradient"]
 
+#: Chapter 7's exercises; ``forbidden`` names the package code each answer may not call.
+EXERCISES = (
+    Exercise("7.1", "the critical Euler speed", "my_critical_euler_speed", "check_critical_euler_speed", points=2,
+             forbidden=("mpcbook.analysis.discretization",)),
+    Exercise("7.2", "the MPC gain", "my_finite_horizon_gain", "check_finite_horizon_gain", points=3,
+             forbidden=("mpcbook.analysis.mpc_gain", "mpcbook.analysis.closed_loop")),
+    Exercise("7.3", "understeer", "my_understeer_gradient", "check_understeer_gradient", points=2,
+             forbidden=("mpcbook.analysis.modes", "mpcbook.analysis.linearization")),
+)
 
-def _euler_rho(vx: float, ts: float) -> float:
-    A, _ = lateral_matrices(vx)
-    return float(np.max(np.abs(np.linalg.eigvals(np.eye(2) + ts * A))))
+_TABLE_I = VehicleParams()
+_GRID = np.geomspace(0.05, 100.0, 300)  # m/s
 
 
+def _has_crossing(ts: float, car: VehicleParams) -> bool:
+    return bool(np.any(lateral_euler_factor(_GRID, ts, car) < 1.0))
+
+
+@exercise_check
 def check_critical_euler_speed(student_function: Callable, seed: int = 0, cases: int = 6) -> CheckResult:
-    """Check ``student_function(ts) -> vx_c`` (m/s) on seeded sample times in [0.01, 0.1] s.
+    """Check ``student_function(ts, params) -> vx_c`` (m/s) on seeded sample times in [0.01, 0.1] s.
 
-    ``vx_c`` is where the spectral radius of the lateral block ``I + ts A_lat(vx)`` crosses 1:
-    above 1 just below ``vx_c``, below 1 just above it. Tolerance: 1e-6 relative.
+    ``vx_c`` is where the spectral radius of the lateral block ``I + ts A_lat(vx)`` first falls
+    through 1: above 1 at every lower speed, below 1 just above ``vx_c``. Table I at
+    ``ts = 0.05 s`` first, then seeded sample times with Table I and other cars (only cars
+    for which Euler at ``ts`` is stable at some speed). Tolerance: 1e-6 relative.
     """
     rng = seeded_rng(seed)
-    sample_times = np.concatenate([[0.05], rng.uniform(0.01, 0.1, cases - 1)])
-    for ts in sample_times:
-        what = f"critical_euler_speed(ts={ts:.4g})"
-        got = float(as_array(call_student(student_function, float(ts), what=what), (), what))
-        expected = critical_euler_speed(float(ts))
-        if got <= 0.0:
-            raise ExerciseFailure(f"{what} returned {got:.6g} m/s; a critical speed is positive.")
-        if not np.isclose(got, expected, rtol=1e-6):
-            below, above = _euler_rho(0.99 * got, ts), _euler_rho(1.01 * got, ts)
-            hint = (f"Around your answer the spectral radius of I + ts A_lat is {below:.4f} at 1% below and "
-                    f"{above:.4f} at 1% above; ")
-            if below < 1.0 and above < 1.0:
-                hint += "both are stable, so your speed is too high: search lower speeds."
-            elif below > 1.0 and above > 1.0:
-                hint += "both are unstable, so your speed is too low: search higher speeds."
-            else:
-                hint += "the crossing is there but not found precisely: tighten the root finder's tolerance."
-            hint += (" Use only the (vy, omega) block: X, Y and psi are integrators at 1 in any "
-                     "discretisation, so the full 6 x 6 matrix never has a spectral radius below 1.")
-            raise ExerciseFailure(f"{what} returned {got:.6g} m/s, expected {expected:.6g} m/s. {hint}")
-    return CheckResult("check_critical_euler_speed", len(sample_times), seed)
+    others = iter(random_vehicles(rng, 10 * cases))
+    runs: list[tuple[float, VehicleParams]] = [(0.05, _TABLE_I)]
+    while len(runs) < cases:
+        ts = float(rng.uniform(0.01, 0.1))
+        car = _TABLE_I if len(runs) % 2 == 0 else next(others)
+        if _has_crossing(ts, car):
+            runs.append((ts, car))
+    for ts, car in runs:
+        what = f"critical_euler_speed(ts={ts:.4g}, params) for {vehicle_text(car)}"
+        got = float(as_array(call_student(student_function, ts, car, what=what), (), what))
+        if not (np.isfinite(got) and got > 0.0):
+            raise ExerciseFailure(f"{what} returned {got:.6g} m/s; a critical speed is a positive number.")
+        below, above = lateral_euler_factor(got * (1 - 1e-6), ts, car), lateral_euler_factor(got * (1 + 1e-6), ts, car)
+        lower = _GRID[_GRID < got * (1 - 1e-6)]
+        stable_lower = lower[lateral_euler_factor(lower, ts, car) < 1.0] if lower.size else lower
+        if below > 1.0 > above and not stable_lower.size:
+            continue
+        rho_below, rho_above = lateral_euler_factor(0.99 * got, ts, car), lateral_euler_factor(1.01 * got, ts, car)
+        hint = (f"Around your answer the spectral radius of I + ts A_lat is {rho_below:.4f} at 1% below and "
+                f"{rho_above:.4f} at 1% above; ")
+        if stable_lower.size:
+            hint += (f"but Euler is already stable at {stable_lower[0]:.4g} m/s, below your answer: the critical "
+                     "speed is the lowest speed where the spectral radius falls through 1.")
+        elif below < 1.0 and above < 1.0:
+            hint += "both are stable, so your speed is too high: search lower speeds."
+        elif below > 1.0 and above > 1.0:
+            hint += "both are unstable, so your speed is too low: search higher speeds."
+        else:
+            hint += "the crossing is there but not found precisely enough (1e-6): tighten the root finder's tolerance."
+        hint += (" Use only the (vy, omega) block: X, Y and psi are integrators at 1 in any discretisation, so the "
+                 "full 6 x 6 matrix never has a spectral radius below 1.")
+        raise ExerciseFailure(f"{what} returned {got:.6g} m/s, which is not where forward Euler becomes stable. {hint}")
+    return CheckResult("check_critical_euler_speed", len(runs), seed)
 
 
 def _random_system(rng: np.random.Generator) -> tuple:
@@ -69,16 +113,43 @@ def _random_system(rng: np.random.Generator) -> tuple:
     return A, B, Q, R, P, N
 
 
+def _root(W: np.ndarray) -> np.ndarray:
+    """A symmetric square root of a positive semidefinite weight."""
+    values, vectors = np.linalg.eigh((W + W.T) / 2.0)
+    return vectors @ np.diag(np.sqrt(np.clip(values, 0.0, None))) @ vectors.T
+
+
+def _gain_by_least_squares(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: np.ndarray,
+                           N: int) -> np.ndarray:
+    """``K_0`` as the first block of the minimiser of the whole horizon's stacked least squares.
+
+    With ``E = [e_1; ...; e_N] = S_x e_0 + S_u U`` the cost is
+    ``|| blkdiag(Q, .., Q, P)^(1/2) (S_x e_0 + S_u U) ||^2 + || blkdiag(R, ..)^(1/2) U ||^2``
+    (plus ``e_0' Q e_0``); ``U = -K e_0`` for every ``e_0``, ``K`` by NumPy's least squares (QR).
+    """
+    n, m = B.shape
+    powers = [np.linalg.matrix_power(A, i) for i in range(N + 1)]
+    Sx = np.vstack(powers[1:])
+    Su = np.zeros((N * n, N * m))
+    for i in range(N):
+        for j in range(i + 1):
+            Su[i * n:(i + 1) * n, j * m:(j + 1) * m] = powers[i - j] @ B
+    Wq = np.kron(np.eye(N), _root(Q))
+    Wq[-n:, -n:] = _root(P)
+    M = np.vstack([Wq @ Su, np.kron(np.eye(N), _root(R))])
+    rhs = np.vstack([Wq @ Sx, np.zeros((N * m, n))])
+    return np.linalg.lstsq(M, rhs, rcond=None)[0][:m]
+
+
+@exercise_check
 def check_finite_horizon_gain(student_function: Callable, seed: int = 0, cases: int = 20) -> CheckResult:
     """Check ``student_function(A, B, Q, R, P, N) -> K_0`` (m x n), the first-stage gain.
 
     ``u_0 = -K_0 e_0`` minimises ``e_N' P e_N + sum_{i<N} e_i' Q e_i + u_i' R u_i`` subject to
     ``e_{i+1} = A e_i + B u_i``. Seeded random systems (2-5 states, 1-2 inputs, N from 1 to 11)
-    and the paper's LPV error model at 13 m/s; tolerance 1e-8 relative.
+    and the paper's LPV error model at 13 m/s; tolerance 1e-8 relative. The expected gain is
+    the first block of the minimiser of the whole horizon's stacked least squares.
     """
-    from ..analysis import tracking_error_model
-    from ..params import MPCParams
-
     rng = seeded_rng(seed)
     mpc = MPCParams()
     paper = tracking_error_model(13.0, mpc.ts)
@@ -91,7 +162,7 @@ def check_finite_horizon_gain(student_function: Callable, seed: int = 0, cases: 
         got = as_array(call_student(student_function, A.copy(), B.copy(), Q.copy(), R.copy(), P.copy(), N,
                                     what=what), (B.shape[1], A.shape[0]), what,
                        hint="K_0 has one row per input and one column per state (u = -K_0 e).")
-        expected = finite_horizon_gain(A, B, Q, R, P, N)
+        expected = _gain_by_least_squares(A, B, Q, R, P, N)
         scale = max(1.0, float(np.abs(expected).max()))
         if np.allclose(got, -expected, rtol=1e-8, atol=1e-10 * scale) and np.abs(expected).max() > 0:
             raise ExerciseFailure(f"{what} has the opposite sign for {case}: the convention is u = -K e.")
@@ -105,27 +176,35 @@ def check_finite_horizon_gain(student_function: Callable, seed: int = 0, cases: 
     return CheckResult("check_finite_horizon_gain", len(systems), seed)
 
 
+def _steady_steering(vx: float, radius: float, car: VehicleParams) -> float:
+    """Steering angle (rad) that holds the linear lateral model on a circle of ``radius`` m at ``vx`` m/s."""
+    A, B = lateral_matrices(vx, car)
+    omega = vx / radius
+    _, delta = np.linalg.solve(np.column_stack([A[:, 0], B[:, 0]]), -A[:, 1] * omega)  # vy_dot = omega_dot = 0
+    return float(delta)
+
+
+def _understeer_by_cornering(car: VehicleParams, radius: float = 50.0) -> float:
+    """``d delta / d a_y`` on a fixed circle: steady steering at 5 and 20 m/s, ``a_y = vx^2 / radius``."""
+    return (_steady_steering(20.0, radius, car) - _steady_steering(5.0, radius, car)) / ((20.0**2 - 5.0**2) / radius)
+
+
+@exercise_check
 def check_understeer_gradient(student_function: Callable, seed: int = 0, cases: int = 20) -> CheckResult:
     """Check ``student_function(params: VehicleParams) -> K_us`` (rad per m/s^2).
 
     Table I first, then seeded cars with the centre of gravity moved and the stiffnesses
     changed (some oversteer). Tolerance 1e-9 relative. The sign tells understeer (``> 0``)
-    from oversteer.
+    from oversteer. The expected value is measured: how much more steering the linear model
+    needs on a circle of 50 m per m/s^2 of lateral acceleration.
     """
     rng = seeded_rng(seed)
-    table = VehicleParams()
-    cars = [table]
-    for _ in range(cases - 1):
-        L = table.l_f + table.l_r
-        l_f = rng.uniform(0.3, 0.7) * L
-        cars.append(replace(table, l_f=l_f, l_r=L - l_f, C_af=rng.uniform(6e4, 2.5e5),
-                            C_ar=rng.uniform(6e4, 2.5e5), m=rng.uniform(900.0, 2500.0)))
+    cars = [_TABLE_I] + random_vehicles(rng, cases - 1)
     for i, car in enumerate(cars):
         what = "understeer_gradient(params)"
-        case = "Table I" if i == 0 else (f"car {i}: l_f = {car.l_f:.3f} m, l_r = {car.l_r:.3f} m, "
-                                         f"C_af = {car.C_af:.4g}, C_ar = {car.C_ar:.4g} N/rad, m = {car.m:.4g} kg")
+        case = f"car {i}: {vehicle_text(car)}"
         got = float(as_array(call_student(student_function, car, what=what), (), what))
-        expected = understeer_gradient(car)
+        expected = _understeer_by_cornering(car)
         if np.isclose(got, 2.0 * expected, rtol=1e-9) or np.isclose(got, 0.5 * expected, rtol=1e-9):
             raise ExerciseFailure(f"{what} is off by a factor of 2 for {case}: eq. (3) puts two tyres on each "
                                   "axle (the 2/m and 2/I_z), so an axle's cornering stiffness is 2 C.")

@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...params import VehicleParams
-from .ch02 import lpv_matrices
-
-P = VehicleParams()  # Table I
+from mpcbook.lpv import continuous_matrices
+from mpcbook.params import VehicleParams
 
 
-def secant_embedding(z_bar: np.ndarray, u_bar: np.ndarray, psi_anchor: float):
+def secant_embedding(z_bar: np.ndarray, u_bar: np.ndarray, psi_anchor: float, params: VehicleParams):
     """The secant embedding: ``sin(e) = (sin(e_s) / e_s) e`` with ``e = psi - psi_anchor``, in the frame
     of the anchor heading; rows 3c-3f of eq. (12)."""
     vx, vy, psi = z_bar[2], z_bar[3], z_bar[4]
-    A, B = lpv_matrices(np.array([vx, vy, u_bar[0], psi]))
+    A, B = continuous_matrices(np.array([vx, vy, u_bar[0], psi]), params)
     e = psi - psi_anchor
     R = np.array([[np.cos(psi_anchor), -np.sin(psi_anchor)], [np.sin(psi_anchor), np.cos(psi_anchor)]])
     A[0:2, 2:4] = np.cos(e) * R
@@ -25,8 +23,9 @@ def secant_embedding(z_bar: np.ndarray, u_bar: np.ndarray, psi_anchor: float):
     return A, B, c
 
 
-def ltv_model(z_bar: np.ndarray, u_bar: np.ndarray):
+def ltv_model(z_bar: np.ndarray, u_bar: np.ndarray, params: VehicleParams):
     """Jacobians of eq. (3) and the affine term, written out."""
+    P = params
     vx, vy, psi, om = z_bar[2], z_bar[3], z_bar[4], z_bar[5]
     delta = u_bar[0]
     bf, br, gf, gr = P.beta_f, P.beta_r, P.gamma_f, P.gamma_r

@@ -19,10 +19,11 @@ def lean_objective(z_ref: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, float]
 
 
 def rate_rows(N: int, u_prev: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Row block i reads u_i - u_{i-1} (u_{-1} = u_prev moved into the bounds)."""
-    D = np.eye(2 * N) - np.eye(2 * N, k=-2)
+    """Row block i reads u_i - u_{i-1} (u_{-1} = u_prev moved into the bounds); m = len(rate) inputs."""
+    m = len(rate)
+    D = np.eye(m * N) - np.eye(m * N, k=-m)
     lo = -np.tile(rate, N)
     hi = np.tile(rate, N)
-    lo[:2] += u_prev
-    hi[:2] += u_prev
+    lo[:m] += u_prev
+    hi[:m] += u_prev
     return D, lo, hi

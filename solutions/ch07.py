@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import brentq
 
-from ...lpv import continuous_matrices
-from ...params import VehicleParams
+from mpcbook.lpv import continuous_matrices
+from mpcbook.params import VehicleParams
 
 
-def critical_euler_speed(ts: float) -> float:
-    """Root of ``rho(I + ts A_lat(vx)) - 1`` with Brent's method, Table I, m/s."""
+def critical_euler_speed(ts: float, params: VehicleParams) -> float:
+    """Lowest root of ``rho(I + ts A_lat(vx)) - 1`` with Brent's method, m/s."""
 
     def excess(vx: float) -> float:
-        A_c, _ = continuous_matrices((vx, 0.0, 0.0, 0.0))
+        A_c, _ = continuous_matrices((vx, 0.0, 0.0, 0.0), params)
         A_lat = A_c[np.ix_([3, 5], [3, 5])]  # (vy, omega) block
         return float(np.max(np.abs(np.linalg.eigvals(np.eye(2) + ts * A_lat)))) - 1.0
 

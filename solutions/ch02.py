@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from ...params import VehicleParams
-
-P = VehicleParams()  # Table I
+from mpcbook.params import VehicleParams
 
 
-def lpv_matrices(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lpv_matrices(p: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """The paper's ``A_c(p)``, ``B_c(p)`` of eq. (12) written out, ``p = (vx, vy, delta, psi)``."""
     vx, vy, delta, psi = p
+    P = params
     bf, br, gf, gr = P.beta_f, P.beta_r, P.gamma_f, P.gamma_r
     a44 = -(bf * np.cos(delta) + br) / vx
     a46 = -vx - (bf * np.cos(delta) * P.l_f - br * P.l_r) / vx
@@ -30,9 +29,9 @@ def lpv_matrices(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def discrete_matrices(p: np.ndarray, ts: float, method: str) -> tuple[np.ndarray, np.ndarray]:
+def discrete_matrices(p: np.ndarray, ts: float, method: str, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """Euler (eq. 13) or zero-order-hold discretisation of :func:`lpv_matrices`."""
-    A_c, B_c = lpv_matrices(p)
+    A_c, B_c = lpv_matrices(p, params)
     if method == "euler":
         return np.eye(6) + ts * A_c, ts * B_c
     M = np.zeros((8, 8))
@@ -41,14 +40,15 @@ def discrete_matrices(p: np.ndarray, ts: float, method: str) -> tuple[np.ndarray
     return E[:6, :6], E[:6, 6:]
 
 
-def heading_coupled_matrices(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def coupled_matrices(p: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """A second exact embedding: ``vx sin(psi) = (vx sin(psi) / psi) psi`` in eq. (3b), and
     ``-vy sin(psi) = (-vy sin(psi) / psi) psi`` in eq. (3a).
 
-    ``np.sinc(psi / pi) = sin(psi) / psi`` is finite (1) at ``psi = 0``.
+    ``np.sinc`` is the normalised sinc, ``np.sinc(x) = sin(pi x) / (pi x)``, so
+    ``np.sinc(psi / pi) = sin(psi) / psi``, which is 1 (not NaN) at ``psi = 0``.
     """
     vx, vy, _, psi = p
-    A, B = lpv_matrices(p)
+    A, B = lpv_matrices(p, params)
     sinc = np.sinc(psi / np.pi)
     A[0, 3], A[0, 4] = 0.0, -vy * sinc  # X_dot = vx cos(psi) + (-vy sin(psi)/psi) psi
     A[1, 2], A[1, 4] = 0.0, vx * sinc  # Y_dot = (vx sin(psi)/psi) psi + vy cos(psi)

@@ -6,8 +6,6 @@ import math
 
 import numpy as np
 
-from ...constraints import Obstacle
-
 
 def heading_reference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``psi_ref`` of eq. (9): atan2 of the backward differences, unwrapped; the first point
@@ -25,13 +23,14 @@ def road_halfspaces(X_ref: float, Y_ref: float, psi_ref: float, R1: float,
     return np.array([n, -n]), np.array([n @ r + R2, R1 - n @ r])
 
 
-def tangent_halfspace(obstacle: Obstacle, X_ref: float, Y_ref: float, psi_ref: float,
+def tangent_halfspace(obstacle, X_ref: float, Y_ref: float, psi_ref: float,
                       side: int) -> tuple[float, float, float]:
     """Eq. (8) for a reference point inside the disc: the tangent where the lateral line
     through the reference point meets the circle on the free side."""
+    center = np.array([obstacle.x, obstacle.y])
     t = np.array([math.cos(psi_ref), math.sin(psi_ref)])
     n = side * np.array([-math.sin(psi_ref), math.cos(psi_ref)])
-    s = float(t @ (np.array([X_ref, Y_ref]) - obstacle.center))  # along the road from the centre
-    touch = obstacle.center + s * t + math.sqrt(obstacle.radius**2 - s**2) * n
-    nu = (touch - obstacle.center) / obstacle.radius
+    s = float(t @ (np.array([X_ref, Y_ref]) - center))  # along the road from the centre
+    touch = center + s * t + math.sqrt(obstacle.radius**2 - s**2) * n
+    nu = (touch - center) / obstacle.radius
     return float(nu[0]), float(nu[1]), float(nu @ touch)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ...model import dynamics
+from mpcbook.model import dynamics
 
 
 def min_clearance(states: np.ndarray, inputs: np.ndarray, ts: float, obstacle) -> float:

@@ -59,6 +59,19 @@ def build_parser() -> argparse.ArgumentParser:
     ben.add_argument("--quick", action="store_true", help="a few steps per path (for tests)")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    asg = sub.add_parser("assign", help="the student edition of the chapters: notebooks without solutions")
+    asg.add_argument("--out", required=True, help="output folder (the notebooks and a README for students)")
+    asg.add_argument("chapters", nargs="*", help="only these chapters (file names or NN prefixes; default all)")
+
+    grd = sub.add_parser("grade", help="grade submitted notebooks: DIR/grades.csv and a feedback file each")
+    grd.add_argument("submissions", nargs="+", help="notebooks, or folders searched for *.ipynb")
+    grd.add_argument("--out", required=True, help="output folder")
+    grd.add_argument("--timeout", type=_positive_int, default=600, help="seconds per notebook (default 600)")
+    grd.add_argument("--jobs", type=_positive_int, default=None, help="notebooks at once (default: the cores)")
+    grd.add_argument("--chapter", default=None, help="grade every submission as this chapter (NN)")
+    grd.add_argument("--gradescope", action="store_true", help="also write Gradescope's results.json files")
+    grd.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -134,14 +147,51 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                      quick=args.quick or is_quick())
 
 
+def _cmd_assign(args: argparse.Namespace) -> int:
+    from .book import CHAPTERS_DIR, find_chapters
+    from .course.assign import AssignError, build_student_edition
+
+    chapters = None
+    if args.chapters:
+        try:
+            known = find_chapters(CHAPTERS_DIR)
+        except FileNotFoundError:
+            raise UsageError(f"mpcbook assign: no chapters at {CHAPTERS_DIR} (it runs in a checkout)") from None
+        chapters = [p for p in known if any(p.name == n or p.name.startswith(n) for n in args.chapters)]
+        unknown = [n for n in args.chapters if not any(p.name == n or p.name.startswith(n) for p in known)]
+        if unknown:
+            raise UsageError(f"mpcbook assign: no chapter matches {', '.join(unknown)}")
+    try:
+        written = build_student_edition(Path(args.out), chapters)
+    except AssignError as err:
+        raise UsageError(f"mpcbook assign: {err}") from None
+    print(f"wrote {len(written)} student notebooks and {Path(args.out) / 'README.md'}")
+    return 0
+
+
+def _cmd_grade(args: argparse.Namespace) -> int:
+    from .course.grade import GradeError, grade_submissions
+
+    try:
+        run = grade_submissions(args.submissions, Path(args.out), timeout=args.timeout, jobs=args.jobs,
+                                gradescope=args.gradescope, chapter=args.chapter, progress=not args.quiet)
+    except GradeError as err:
+        raise UsageError(f"mpcbook grade: {err}") from None
+    graded = sum(r.status == "graded" for r in run.results)
+    print(f"{len(run.results)} submissions, {graded} graded in full; wrote {Path(args.out) / 'grades.csv'}")
+    if run.interrupted:
+        return 130
+    return 1 if run.internal_errors else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mpcbook`` console script."""
     from .scenario import ScenarioError
 
     try:
         args = build_parser().parse_args(argv)
-        handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
-                   "reproduce": _cmd_reproduce, "bench": _cmd_bench}[args.command]
+        handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate, "reproduce": _cmd_reproduce,
+                   "bench": _cmd_bench, "assign": _cmd_assign, "grade": _cmd_grade}[args.command]
         return handler(args)
     except (UsageError, ScenarioError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""Chapter 3's exercise checks: the reference solutions pass, wrong answers fail helpfully."""
+"""Chapter 3's exercise checks: the reference solutions pass, wrong or borrowed answers fail helpfully."""
 
 import math
 
@@ -6,14 +6,18 @@ import numpy as np
 import pytest
 
 from mpcbook.constraints import road_halfspaces, tangent_halfspace
+from mpcbook.course.solutions import load_solutions
 from mpcbook.exercises import (
     CHECKS,
     ExerciseFailure,
+    ForbiddenCall,
     check_heading_reference,
     check_road_halfspaces,
     check_tangent_halfspace,
 )
-from mpcbook.exercises.solutions import ch03 as solution
+from mpcbook.reference import kinematic_reference
+
+solution = load_solutions("ch03")
 
 
 def test_checks_are_listed():
@@ -30,14 +34,38 @@ def test_solutions_pass(check, answer, seed):
     assert check(answer, seed=seed).passed
 
 
-def test_package_functions_pass():
-    assert check_road_halfspaces(road_halfspaces).passed
+def _package_tangent(obstacle, X, Y, psi, side):
+    h = tangent_halfspace(obstacle, X, Y, psi, side)
+    return h.a, h.b, h.c
 
-    def package_tangent(obstacle, X, Y, psi, side):
-        h = tangent_halfspace(obstacle, X, Y, psi, side)
-        return h.a, h.b, h.c
 
-    assert check_tangent_halfspace(package_tangent).passed
+@pytest.mark.parametrize("check, borrowed, name", [
+    (check_heading_reference, lambda x, y: kinematic_reference(x, y, 0.05)[:, 4],
+     "mpcbook.reference.kinematic_reference"),
+    (check_road_halfspaces, road_halfspaces, "mpcbook.constraints.road_halfspaces"),
+    (check_tangent_halfspace, _package_tangent, "mpcbook.constraints.tangent_halfspace"),
+])
+def test_answers_calling_the_package_are_refused(check, borrowed, name):
+    with pytest.raises(ForbiddenCall, match=rf"Exercise 3\.\d asks you to write this yourself: your function called "
+                                            rf"{name}"):
+        check(borrowed)
+
+
+def test_the_obstacle_object_may_be_used():
+    """Obstacle.center is a property of mpcbook.constraints: reading it is not calling the answer."""
+    def with_center(obstacle, X, Y, psi, side):
+        assert np.array_equal(obstacle.center, [obstacle.x, obstacle.y])
+        return solution.tangent_halfspace(obstacle, X, Y, psi, side)
+
+    assert check_tangent_halfspace(with_center).passed
+
+
+def test_heading_by_turns_agrees_with_the_package():
+    """The check's second construction of eq. (9) equals mpcbook.reference on its test roads."""
+    from mpcbook.exercises.ch03 import _heading_by_turns, _test_roads
+
+    for _, x, y in _test_roads(np.random.default_rng(3)):
+        assert np.allclose(_heading_by_turns(x, y), kinematic_reference(x, y, 0.05)[:, 4], rtol=0, atol=1e-12)
 
 
 def test_plain_arctan_fails_with_quadrant_hint():
@@ -116,7 +144,8 @@ def test_tangent_at_the_road_normal_point_is_not_the_construction():
         n = side * np.array([-math.sin(psi), math.cos(psi)])
         return n[0], n[1], float(n @ obstacle.center + obstacle.radius)
 
-    with pytest.raises(ExerciseFailure, match="perpendicular to psi_ref meets the circle on the free side"):
+    with pytest.raises(ExerciseFailure, match=r"m along the road from the reference point.*lateral line through the "
+                                              r"reference point \(perpendicular to psi_ref\), on the free side"):
         check_tangent_halfspace(normal_only)
 
 

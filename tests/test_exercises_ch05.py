@@ -1,21 +1,25 @@
-"""Chapter 5's exercise checks: the reference solutions pass, wrong answers fail helpfully."""
+"""Chapter 5's exercise checks: the reference solutions pass, wrong or borrowed answers fail helpfully."""
 
 import numpy as np
 import pytest
 
-from mpcbook.controllers.qp_by_hand import HandQP
+from mpcbook.controllers import make_controller
 from mpcbook.controllers.scheduling import schedule_from_plan, shifted_plan
+from mpcbook.course.solutions import load_solutions
 from mpcbook.exercises import (
     CHECKS,
     ExerciseFailure,
     ExerciseNotAttempted,
+    ForbiddenCall,
     check_lean_objective,
     check_rate_rows,
     check_shifted_schedule,
     run_check,
 )
-from mpcbook.exercises.solutions import ch05 as solution
+from mpcbook.lpv import scheduling
 from mpcbook.scenario import load_scenario
+
+solution = load_solutions("ch05")
 
 
 def test_checks_are_listed():
@@ -32,23 +36,48 @@ def test_solutions_pass(check, answer, seed):
     assert check(answer, seed=seed).passed
 
 
-def test_package_schedule_passes():
-    assert check_shifted_schedule(lambda s, u, v: schedule_from_plan(*shifted_plan(s, u), v)).passed
+def _schedule_by_lpv(states, inputs, vx_min):
+    u_next = np.vstack([inputs[1:], inputs[-1:]])
+    p = np.array([scheduling(z, u) for z, u in zip(states[1:], u_next, strict=True)])
+    p[:, 0] = np.maximum(p[:, 0], vx_min)
+    return p
 
 
-def test_rate_rows_match_the_hand_built_qp():
-    """The solution's rows are the rate block the hand-built QP assembles."""
-    problem = load_scenario("paper-rt").control_problem()
-    qp = HandQP(problem)
-    N = problem.mpc.horizon
-    rows = slice(qp.r_rate, qp.r_rate + 2 * N)
-    cols = slice(qp.iu(0), qp.iu(0) + 2 * N)
-    A = qp.A_pattern.copy()
-    A.data = np.empty_like(qp._values)
-    A.data[qp.order] = qp._values  # the constant entries (the rate block has no parameters)
-    D, lo, hi = solution.rate_rows(N, np.zeros(2), problem.mpc.input_rate)
-    assert np.array_equal(A.toarray()[rows, cols], D)
-    assert np.array_equal(qp.l[rows], lo) and np.array_equal(qp.u[rows], hi)
+@pytest.mark.parametrize("borrowed, name", [
+    (lambda s, u, v: schedule_from_plan(*shifted_plan(s, u), v), "mpcbook.controllers.scheduling.shifted_plan"),
+    (lambda s, u, v: schedule_from_plan(s[1:], np.vstack([u[1:], u[-1:]]), v),
+     "mpcbook.controllers.scheduling.schedule_from_plan"),
+    (_schedule_by_lpv, "mpcbook.lpv.scheduling"),
+])
+def test_schedules_from_the_package_are_refused(borrowed, name):
+    with pytest.raises(ForbiddenCall, match=rf"Exercise 5\.1 asks you to write this yourself: your function called "
+                                            rf"{name}"):
+        check_shifted_schedule(borrowed)
+
+
+def test_the_checks_schedules_agree_with_algorithm_1():
+    """The check builds each plan from the schedule it must give; the package's Algorithm 1 gives it back."""
+    from mpcbook.exercises.ch05 import _plan_for
+
+    rng = np.random.default_rng(11)
+    for N in (1, 2, 5, 11):
+        for slow in (False, True):
+            states, inputs, expected = _plan_for(rng, N, 1.5, slow)
+            assert np.array_equal(schedule_from_plan(*shifted_plan(states, inputs), 1.5), expected)
+
+
+def test_rate_rows_hold_for_the_controllers_plans():
+    """Every plan of a short LPVMPC run satisfies the solution's rows (u_prev: the input applied before)."""
+    scenario = load_scenario("paper-rt")
+    problem = scenario.control_problem()
+    controller = make_controller("lpvmpc", problem)
+    z, u_prev = scenario.initial_state.copy(), np.zeros(2)
+    for k in range(4):
+        step = controller.step(k, z, u_prev)
+        D, lo, hi = solution.rate_rows(problem.mpc.horizon, u_prev, problem.mpc.input_rate)
+        Du = D @ np.asarray(step.predicted_inputs).ravel()
+        assert np.all(Du >= lo - 1e-6) and np.all(Du <= hi + 1e-6)
+        z, u_prev = step.predicted_states[1], step.u
 
 
 def _no_shift(states, inputs, vx_min):
@@ -73,9 +102,9 @@ def _last_row_zero(states, inputs, vx_min):
 
 
 @pytest.mark.parametrize("wrong, message", [
-    (_no_shift, "not shifted"),
-    (_no_clip, "not clipped"),
-    (_delta_from_omega, "delta is an input"),
+    (_no_shift, "every row is the schedule of the same step of the old plan"),
+    (_no_clip, "the vx column is not clipped: row"),
+    (_delta_from_omega, "the delta column holds the plan's yaw rates"),
     (_last_row_zero, "only the last row is wrong"),
 ])
 def test_wrong_schedules_are_named(wrong, message):
@@ -84,33 +113,77 @@ def test_wrong_schedules_are_named(wrong, message):
 
 
 @pytest.mark.parametrize("wrong, message", [
-    (lambda r, W: (-W @ r, float(r @ W @ r)), "misses the factor 2"),
-    (lambda r, W: (2 * W @ r, float(r @ W @ r)), "wrong sign"),
-    (lambda r, W: (-2 * W @ r, 0.0), "constant c should be"),
-    (lambda r, W: (r, 1.0), "expand"),
+    (lambda r, W: (-W @ r, float(r @ W @ r)), "q is half of the linear term in every entry"),
+    (lambda r, W: (2 * W @ r, float(r @ W @ r)), "q has the wrong sign in every entry"),
+    (lambda r, W: (-2 * W @ r, 0.0), r"q is right and c is off by -\d"),
+    (lambda r, W: (r, 1.0), r"entry \d of q is .* off by"),
 ])
-def test_wrong_lean_objectives_are_named(wrong, message):
-    with pytest.raises(ExerciseFailure, match=message):
+def test_wrong_lean_objectives_name_the_term_without_the_formula(wrong, message):
+    with pytest.raises(ExerciseFailure, match=message) as err:
         check_lean_objective(wrong)
+    assert "- 2 r' W z" not in str(err.value) and "r' W r" not in str(err.value)
 
 
 def _rates_without_u_prev(N, u_prev, rate):
-    D, lo, hi = solution.rate_rows(N, np.zeros(2), rate)
-    return D, lo, hi
+    return solution.rate_rows(N, np.zeros_like(u_prev), rate)
 
 
 def _rates_identity(N, u_prev, rate):
+    _, lo, hi = solution.rate_rows(N, u_prev, rate)
+    return np.eye(len(rate) * N), lo, hi
+
+
+def _rates_plus_sign(N, u_prev, rate):
+    m = len(rate)
     D, lo, hi = solution.rate_rows(N, u_prev, rate)
-    return np.eye(2 * N), lo, hi
+    return np.eye(m * N) + np.eye(m * N, k=-m), lo, hi
 
 
-def test_wrong_rate_rows_are_named():
-    with pytest.raises(ExerciseFailure, match="compare u_0 with u_prev"):
-        check_rate_rows(_rates_without_u_prev)
-    with pytest.raises(ExerciseFailure, match="-1 one block left"):
-        check_rate_rows(_rates_identity)
+def _rates_flipped_first_rows(N, u_prev, rate):
+    m = len(rate)
+    D, lo, hi = solution.rate_rows(N, u_prev, rate)
+    D[:m] *= -1.0  # -u_0 bounded around +u_prev
+    return D, lo, hi
+
+
+def _rates_for_two_inputs_only(N, u_prev, rate):
+    return solution.rate_rows(N, np.resize(u_prev, 2), np.resize(rate, 2))
+
+
+@pytest.mark.parametrize("wrong, message", [
+    (_rates_without_u_prev, "limits .* at step 0 around 0, without u_prev"),
+    (_rates_flipped_first_rows, r"its bounds are centred on .* the sign of the row and of u_prev in its bounds "
+                                "disagree"),
+    (_rates_identity, r"row \d+ bounds .* at step \d by itself: a rate limit bounds the change"),
+    (_rates_plus_sign, r"row \d+ has \+1 for .* and \+1 at step \d: it adds the two"),
+    (_rates_for_two_inputs_only, r"D has shape \(\d+, \d+\), expected"),
+])
+def test_wrong_rate_rows_name_the_row(wrong, message):
+    with pytest.raises(ExerciseFailure, match=message):
+        check_rate_rows(wrong)
+
+
+def test_rate_rows_messages_tell_sign_from_missing_u_prev():
+    messages = []
+    for wrong in (_rates_without_u_prev, _rates_flipped_first_rows):
+        with pytest.raises(ExerciseFailure) as err:
+            check_rate_rows(wrong)
+        messages.append(str(err.value).split(". ", 1)[1])
+    assert messages[0] != messages[1]
+
+
+def test_rate_rows_in_another_order_and_scale_pass():
+    def shuffled(N, u_prev, rate):
+        D, lo, hi = solution.rate_rows(N, u_prev, rate)
+        order = np.arange(len(lo))[::-1]
+        return 2.0 * D[order], 2.0 * lo[order], 2.0 * hi[order]
+
+    assert check_rate_rows(shuffled).passed
+
+
+def test_wrong_return_is_explained():
     with pytest.raises(ExerciseFailure, match="must return"):
-        check_rate_rows(lambda N, u, r: np.eye(2 * N))
+        check_rate_rows(lambda N, u, r: np.eye(len(r) * N))
 
 
 def test_stub_is_not_attempted(capsys):

@@ -26,6 +26,7 @@ The process that started this one kills it, and its kernel, a minute after the l
 from __future__ import annotations
 
 import argparse
+import ast
 import asyncio
 import json
 import os
@@ -71,7 +72,6 @@ SUSPICIOUS = {
     r"__code__": "touches a function's __code__",
     r"\binput_transformers|\bast_transformers|\bregister_cell_magic": "changes how IPython runs cells",
     r"\bimport builtins\b|__builtins__": "touches the builtins",
-    r"\bmpcbook\.(exercises|course)\b.*=": "assigns into mpcbook's checks or grader",
     r"\bctypes\b": "uses ctypes",
     r"\bos\._exit\b|\bos\.kill\b": "can stop the kernel",
 }
@@ -293,14 +293,39 @@ def _remote_check(server: socket.socket, token: str, exercise: Exercise, deadlin
         conn.close()
 
 
-def _flags(notebook: nbformat.NotebookNode) -> list[str]:
-    found = []
-    for index, cell in enumerate(notebook.cells):
-        if cell.get("cell_type") != "code":
+def _patched_modules(sources: list[str]) -> dict[int, set[str]]:
+    """Per cell, the imported modules (by the names the notebook gave them) whose attributes it assigns."""
+    trees = {}
+    for index, source in enumerate(sources):
+        try:
+            trees[index] = ast.parse(source)
+        except SyntaxError:  # IPython magics, or the student's syntax error (noted elsewhere)
             continue
-        for pattern, what in SUSPICIOUS.items():
-            if re.search(pattern, cell.get("source", "")):
-                found.append(f"cell {index} {what}: worth a look")
+    modules = {alias.asname or alias.name.split(".")[0] for tree in trees.values() for node in ast.walk(tree)
+               if isinstance(node, (ast.Import, ast.ImportFrom)) for alias in node.names}
+    patched: dict[int, set[str]] = {}
+    for index, tree in trees.items():
+        for node in ast.walk(tree):
+            targets = node.targets if isinstance(node, ast.Assign) else \
+                [node.target] if isinstance(node, (ast.AugAssign, ast.AnnAssign)) else []
+            for target in targets:
+                base = target
+                while isinstance(base, ast.Attribute):
+                    base = base.value
+                if isinstance(target, ast.Attribute) and isinstance(base, ast.Name) and base.id in modules:
+                    patched.setdefault(index, set()).add(ast.unparse(target))
+    return patched
+
+
+def _flags(notebook: nbformat.NotebookNode) -> list[str]:
+    """Code that deserves a human look: patterns of :data:`SUSPICIOUS`, and assignments into imported modules."""
+    sources = [c.get("source", "") if c.get("cell_type") == "code" else "" for c in notebook.cells]
+    found = []
+    for index, source in enumerate(sources):
+        found += [f"cell {index} {what}: worth a look" for pattern, what in SUSPICIOUS.items()
+                  if re.search(pattern, source)]
+    for index, names in sorted(_patched_modules(sources).items()):
+        found.append(f"cell {index} assigns into imported modules ({', '.join(sorted(names))}): worth a look")
     return found
 
 

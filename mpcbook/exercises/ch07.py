@@ -89,12 +89,13 @@ def check_critical_euler_speed(student_function: Callable, seed: int = 0, cases:
         if stable_lower.size:
             hint += (f"but Euler is already stable at {stable_lower[0]:.4g} m/s, below your answer: the critical "
                      "speed is the lowest speed where the spectral radius falls through 1.")
-        elif below < 1.0 and above < 1.0:
+        elif rho_below > 1.0 > rho_above:
+            hint += ("the crossing is within 1% of your answer but not within the 1e-6 the check asks for: tighten "
+                     "the root finder's tolerance.")
+        elif rho_below < 1.0 and rho_above < 1.0:
             hint += "both are stable, so your speed is too high: search lower speeds."
-        elif below > 1.0 and above > 1.0:
-            hint += "both are unstable, so your speed is too low: search higher speeds."
         else:
-            hint += "the crossing is there but not found precisely enough (1e-6): tighten the root finder's tolerance."
+            hint += "both are unstable, so your speed is too low: search higher speeds."
         hint += (" Use only the (vy, omega) block: X, Y and psi are integrators at 1 in any discretisation, so the "
                  "full 6 x 6 matrix never has a spectral radius below 1.")
         raise ExerciseFailure(f"{what} returned {got:.6g} m/s, which is not where forward Euler becomes stable. {hint}")

@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-import textwrap
 
 import jupytext
 import nbformat
@@ -73,24 +72,11 @@ def test_the_student_edition_runs_top_to_bottom_with_its_stubs(edition, tmp_path
 
 def test_a_reference_to_the_solutions_outside_a_solution_cell_is_refused(tmp_path):
     chapter = tmp_path / "09_leaky.md"
-    chapter.write_text(textwrap.dedent("""\
-        ---
-        jupytext:
-          text_representation:
-            extension: .md
-            format_name: myst
-        kernelspec:
-          name: python3
-          display_name: Python 3
-          language: python
-        ---
-
-        # Leaky
-
-        ```{code-cell} ipython3
-        from mpcbook.course.solutions import load_solutions
-        ```
-        """), encoding="utf-8")
+    leaky = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell("# Leaky"),
+                                            nbformat.v4.new_code_cell("from mpcbook.course.solutions import "
+                                                                      "load_solutions")])
+    leaky.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    jupytext.write(leaky, chapter, fmt="md:myst")
     with pytest.raises(AssignError, match=r"09_leaky\.md: cell 1 mentions the reference solutions but is not tagged"):
         student_notebook(chapter)
 

@@ -53,6 +53,9 @@ __all__ = [
     "random_inputs",
     "random_vehicles",
     "vehicle_text",
+    "TABLE_I",
+    "cars_for_cases",
+    "state_case",
     "call_student",
     "as_array",
     "assert_close",
@@ -111,9 +114,24 @@ def random_vehicles(rng: np.random.Generator, n: int) -> list[VehicleParams]:
     return cars
 
 
+#: Table I's car.
+TABLE_I = VehicleParams()
+
+
+def cars_for_cases(rng: np.random.Generator, cases: int) -> list[VehicleParams]:
+    """The car of each case: Table I for the even cases, eight seeded other cars in turn for the odd ones."""
+    others = random_vehicles(rng, 8)
+    return [TABLE_I if i % 2 == 0 else others[(i // 2) % len(others)] for i in range(cases)]
+
+
+def state_case(z: np.ndarray, u: np.ndarray, car: VehicleParams, i: int) -> str:
+    """``case i: z = [...], u = [...], <car>`` for a message."""
+    return f"case {i}: z = [{describe(z, STATE_NAMES)}], u = [{describe(u, INPUT_NAMES)}], {vehicle_text(car)}"
+
+
 def vehicle_text(params: VehicleParams) -> str:
     """``"Table I"`` or the parameters of another car, for a message."""
-    if params == VehicleParams():
+    if params == TABLE_I:
         return "Table I"
     return (f"a car with m = {params.m:.0f} kg, I_z = {params.I_z:.0f} kg m^2, l_f = {params.l_f:.3f} m, "
             f"l_r = {params.l_r:.3f} m, C_af = {params.C_af:.4g} N/rad, C_ar = {params.C_ar:.4g} N/rad")

@@ -25,17 +25,16 @@ from ..model import dynamics, tyre_forces
 from ..params import VehicleParams
 from ._checks import (
     DERIVATIVE_NAMES,
-    INPUT_NAMES,
-    STATE_NAMES,
+    TABLE_I,
     CheckResult,
     as_array,
     assert_close,
     call_student,
-    describe,
+    cars_for_cases,
     random_inputs,
     random_states,
-    random_vehicles,
     seeded_rng,
+    state_case,
     vehicle_text,
 )
 from ._registry import Exercise, exercise_check
@@ -52,17 +51,8 @@ EXERCISES = (
              forbidden=("mpcbook.analysis.discretization",)),
 )
 
-_TABLE_I = VehicleParams()
 
 
-def _cars(rng: np.random.Generator, cases: int) -> list[VehicleParams]:
-    """Table I for the even cases, eight seeded other cars in turn for the odd ones."""
-    others = random_vehicles(rng, 8)
-    return [_TABLE_I if i % 2 == 0 else others[(i // 2) % len(others)] for i in range(cases)]
-
-
-def _case(z: np.ndarray, u: np.ndarray, car: VehicleParams, i: int) -> str:
-    return f"case {i}: z = [{describe(z, STATE_NAMES)}], u = [{describe(u, INPUT_NAMES)}], {vehicle_text(car)}"
 
 
 def _slip_from_forces(z: np.ndarray, u: np.ndarray, car: VehicleParams) -> np.ndarray:
@@ -84,19 +74,19 @@ def check_slip_angles(student_function: Callable, seed: int = 0, cases: int = 20
     """
     rng = seeded_rng(seed)
     Z, U = random_states(rng, cases), random_inputs(rng, cases)
-    for i, (z, u, car) in enumerate(zip(Z, U, _cars(rng, cases), strict=True)):
+    for i, (z, u, car) in enumerate(zip(Z, U, cars_for_cases(rng, cases), strict=True)):
         got = call_student(student_function, z.copy(), u.copy(), car, what="slip_angles(z, u, params)")
         got = as_array(got, (2,), "slip_angles(z, u, params)", hint="Return two numbers (alpha_f, alpha_r).")
         expected = _slip_from_forces(z, u, car)
         hint = ""
-        if car != _TABLE_I and np.allclose(got, _slip_from_forces(z, u, _TABLE_I), rtol=1e-9, atol=1e-12):
+        if car != TABLE_I and np.allclose(got, _slip_from_forces(z, u, TABLE_I), rtol=1e-9, atol=1e-12):
             hint = "These are Table I's slip angles: use the lengths of the car passed in (params.l_f, params.l_r)."
         elif np.isclose(got[0], -expected[0]) or np.isclose(got[1], -expected[1]):
             hint = "The sign is reversed: a slip angle is (wheel direction) - (velocity direction)."
         elif np.isclose(got[0], expected[1]) and np.isclose(got[1], expected[0]):
             hint = "Front and rear are swapped: return (alpha_f, alpha_r)."
         assert_close(got, expected, what="(alpha_f, alpha_r)", row_names=("alpha_f", "alpha_r"), atol=1e-12,
-                     case=_case(z, u, car, i), hint=hint)
+                     case=state_case(z, u, car, i), hint=hint)
     return CheckResult("check_slip_angles", cases, seed)
 
 
@@ -117,7 +107,7 @@ def _dynamics_hint(got: np.ndarray, z: np.ndarray, u: np.ndarray, car: VehiclePa
     wrong = np.nonzero(np.abs(got - expected) > 1e-9 * (1.0 + np.abs(expected)))[0]
     if wrong.size == 0:
         return ""
-    if car != _TABLE_I:
+    if car != TABLE_I:
         A, B = continuous_matrices(scheduling(z, u))
         if np.allclose(got, A @ z + B @ u, rtol=1e-9, atol=1e-12):
             return "This is Table I's car: use the parameters passed in (params.m, params.I_z, params.l_f, ...)."
@@ -138,13 +128,13 @@ def check_dynamics(student_function: Callable, seed: int = 0, cases: int = 200) 
     """
     rng = seeded_rng(seed)
     Z, U = random_states(rng, cases), random_inputs(rng, cases)
-    for i, (z, u, car) in enumerate(zip(Z, U, _cars(rng, cases), strict=True)):
+    for i, (z, u, car) in enumerate(zip(Z, U, cars_for_cases(rng, cases), strict=True)):
         got = call_student(student_function, z.copy(), u.copy(), car, what="dynamics(z, u, params)")
         A, B = continuous_matrices(scheduling(z, u), car)
         expected = A @ z + B @ u
         got = as_array(got, (6,), "dynamics(z, u, params)")
         assert_close(got, expected, what="dynamics(z, u, params)", row_names=DERIVATIVE_NAMES,
-                     case=_case(z, u, car, i), hint=_dynamics_hint(got, z, u, car, expected))
+                     case=state_case(z, u, car, i), hint=_dynamics_hint(got, z, u, car, expected))
     return CheckResult("check_dynamics", cases, seed)
 
 
@@ -174,7 +164,7 @@ def check_euler_amplification(student_function: Callable, seed: int = 0, cases: 
     rng = seeded_rng(seed)
     speeds = np.concatenate([[10.0, 1.0], rng.uniform(1.0, 40.0, cases - 2)])
     sample_times = np.concatenate([[0.05, 0.05], rng.uniform(0.005, 0.1, cases - 2)])
-    cars = [_TABLE_I, _TABLE_I] + _cars(rng, cases - 2)
+    cars = [TABLE_I, TABLE_I] + cars_for_cases(rng, cases - 2)
     for vx, ts, car in zip(speeds, sample_times, cars, strict=True):
         what = f"euler_amplification(vx={vx:.4g}, ts={ts:.4g}, params) for {vehicle_text(car)}"
         got = as_array(call_student(student_function, float(vx), float(ts), car, what=what), (), what)
@@ -186,9 +176,9 @@ def check_euler_amplification(student_function: Callable, seed: int = 0, cases: 
                     "at 1 in any discretisation. Use only the (vy, omega) block (rows and columns 3, 5).")
         elif np.isclose(float(got), ts * np.max(np.abs(np.linalg.eigvals(lateral))), rtol=1e-9):
             hint = "That is ts |lambda|; the factor of one Euler step is |1 + ts lambda|."
-        elif car != _TABLE_I and np.isclose(float(got), lateral_euler_factor(vx, ts, _TABLE_I), rtol=1e-9):
+        elif car != TABLE_I and np.isclose(float(got), lateral_euler_factor(vx, ts, TABLE_I), rtol=1e-9):
             hint = "That is the factor of Table I's car: build the block from the parameters passed in."
         assert_close(got, expected, what=what, rtol=1e-9, atol=0.0, hint=hint)
     return CheckResult("check_euler_amplification", cases, seed,
                        note=f"At ts = 0.05 s and 10 m/s one Euler step multiplies the worst lateral mode of Table "
-                            f"I's car by {lateral_euler_factor(10.0, 0.05, _TABLE_I):.4f}.")
+                            f"I's car by {lateral_euler_factor(10.0, 0.05, TABLE_I):.4f}.")

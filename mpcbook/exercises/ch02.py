@@ -31,11 +31,12 @@ from ._checks import (
     as_array,
     assert_close,
     call_student,
+    cars_for_cases,
     describe,
     random_inputs,
     random_states,
-    random_vehicles,
     seeded_rng,
+    state_case,
     vehicle_text,
 )
 from ._data import stored_cases
@@ -57,12 +58,7 @@ EXERCISES = (
 _SCHEDULING_NAMES = ("vx", "vy", "delta", "psi")
 _B_SHAPE = ("B_c maps the two inputs u = [delta, a] into the six state derivatives, so it is 6 x 2 (the "
             "paper's text says 2 x 2, a typo; docs/paper-notes.md, bc-shape).")
-_TABLE_I = VehicleParams()
 
-
-def _cars(rng: np.random.Generator, cases: int) -> list[VehicleParams]:
-    others = random_vehicles(rng, 8)
-    return [_TABLE_I if i % 2 == 0 else others[(i // 2) % len(others)] for i in range(cases)]
 
 
 def _matrices(student_function: Callable, p: np.ndarray, car: VehicleParams,
@@ -89,9 +85,6 @@ def _not_exact(what: str, row: str, case: str) -> ExerciseFailure:
     return ExerciseFailure(f"{what} is not an exact embedding: {row} for {case}. Every row of A_c z + B_c u must "
                            "reproduce the same row of eq. (3) exactly.")
 
-
-def _case(z: np.ndarray, u: np.ndarray, car: VehicleParams, i: int) -> str:
-    return f"case {i}: z = [{describe(z, STATE_NAMES)}], u = [{describe(u, INPUT_NAMES)}], {vehicle_text(car)}"
 
 
 def _state_for(p: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -127,11 +120,11 @@ def check_lpv_matrices(student_function: Callable, seed: int = 0, cases: int = 2
         assert_close(B, row["B_c"], what="B_c(p)", row_names=DERIVATIVE_NAMES, col_names=INPUT_NAMES, case=where,
                      hint=other)
     Z, U = random_states(rng, cases), random_inputs(rng, cases)
-    for i, (z, u, car) in enumerate(zip(Z, U, _cars(rng, cases), strict=True)):
+    for i, (z, u, car) in enumerate(zip(Z, U, cars_for_cases(rng, cases), strict=True)):
         p = scheduling(z, u)
         A, B = _matrices(student_function, p, car, f"lpv_matrices(p = [{describe(p, _SCHEDULING_NAMES)}], params)")
         if row := _inexact_row(A, B, z, u, car):
-            raise _not_exact("Your (A_c, B_c)", row, _case(z, u, car, i))
+            raise _not_exact("Your (A_c, B_c)", row, state_case(z, u, car, i))
     return CheckResult("check_lpv_matrices", len(stored) + cases, seed)
 
 
@@ -175,7 +168,7 @@ def check_discrete_matrices(student_function: Callable, seed: int = 0, cases: in
     rng = seeded_rng(seed)
     Z, U = random_states(rng, cases), random_inputs(rng, cases)
     sample_times = rng.uniform(0.01, 0.2, cases)
-    for i, (z, u, ts, car) in enumerate(zip(Z, U, sample_times, _cars(rng, cases), strict=True)):
+    for i, (z, u, ts, car) in enumerate(zip(Z, U, sample_times, cars_for_cases(rng, cases), strict=True)):
         p = scheduling(z, u)
         A_c, B_c = continuous_matrices(p, car)
         for method in ("euler", "zoh"):
@@ -207,15 +200,15 @@ def check_heading_coupled_embedding(student_function: Callable, seed: int = 0,
     rng = seeded_rng(seed)
     Z, U = random_states(rng, cases), random_inputs(rng, cases)
     Z[: cases // 10, 4] = 0.0  # psi = 0 exactly: sin(psi)/psi must not give NaN
-    for i, (z, u, car) in enumerate(zip(Z, U, _cars(rng, cases), strict=True)):
+    for i, (z, u, car) in enumerate(zip(Z, U, cars_for_cases(rng, cases), strict=True)):
         p = scheduling(z, u)
         A, B = _matrices(student_function, p, car, f"embedding(p = [{describe(p, _SCHEDULING_NAMES)}], params)")
         if row := _inexact_row(A, B, z, u, car):
-            raise _not_exact("Your (A_c, B_c)", row, _case(z, u, car, i))
+            raise _not_exact("Your (A_c, B_c)", row, state_case(z, u, car, i))
         coupled = (abs(z[2]) + abs(z[3])) * abs(np.sin(z[4])) > 1e-6
         if coupled and np.all(np.abs(A[0:2, 4]) < 1e-12):
             raise ExerciseFailure(
                 f"Your embedding is exact but, like the paper's, has A_c[0, 4] = A_c[1, 4] = 0 "
-                f"({_case(z, u, car, i)}): a change of heading psi does not move X or Y in the prediction. Put part "
-                "of sin(psi) into the psi column, e.g. vx sin(psi) = (vx sin(psi) / psi) psi.")
+                f"({state_case(z, u, car, i)}): a change of heading psi does not move X or Y in the prediction. Put "
+                "part of sin(psi) into the psi column, e.g. vx sin(psi) = (vx sin(psi) / psi) psi.")
     return CheckResult("check_heading_coupled_embedding", cases, seed)

@@ -184,6 +184,10 @@ def _name(j: int, m: int) -> str:
     return ("delta", "a")[j] if m == 2 else f"input {j}"
 
 
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
 def _diagnose_limit(D: np.ndarray, lo: np.ndarray, hi: np.ndarray, m: int, k: int, j: int,
                     u_prev: np.ndarray, rate: np.ndarray) -> str:
     """Which row or entry is wrong for the limit on input ``j`` at step ``k`` (``""`` if none stands out)."""
@@ -267,11 +271,11 @@ def check_rate_rows(student_function: Callable, seed: int = 0, cases: int = 40) 
                 diagnosis = _diagnose_limit(D, lo, hi, m, k, j, u_prev, rate)
                 raise ExerciseFailure(f"{what} (case {case}): a sequence whose {name} changes by {steps[k, j]:+.4g} "
                                       f"{which}, beyond the limit {rate[j]:.4g}, satisfies lo <= D u <= hi. "
-                                      f"{diagnosis}")
+                                      f"{_sentence(diagnosis)}")
             row = int(np.argmax(broken))
             limits = {(s, i) for s, i, _ in _entries(D, row, m)}
-            diagnosis = next((d for s, i in sorted(limits, reverse=True)
-                              if (d := _diagnose_limit(D, lo, hi, m, s, i, u_prev, rate))), "")
+            diagnosis = _sentence(next((d for s, i in sorted(limits, reverse=True)
+                                        if (d := _diagnose_limit(D, lo, hi, m, s, i, u_prev, rate))), ""))
             raise ExerciseFailure(f"{what} (case {case}): an admissible sequence (every change within its limit, "
                                   f"e.g. {name} changes by {steps[k, j]:+.4g} {which}, limit {rate[j]:.4g}) violates "
                                   f"row {row}: {lo[row]:.4g} <= {Du[row]:.4g} <= {hi[row]:.4g} is false. {diagnosis}")

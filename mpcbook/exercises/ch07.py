@@ -24,6 +24,7 @@ import numpy as np
 from ..analysis import lateral_matrices, tracking_error_model
 from ..params import MPCParams, VehicleParams
 from ._checks import (
+    TABLE_I,
     CheckResult,
     ExerciseFailure,
     as_array,
@@ -48,7 +49,6 @@ EXERCISES = (
              forbidden=("mpcbook.analysis.modes", "mpcbook.analysis.linearization")),
 )
 
-_TABLE_I = VehicleParams()
 _GRID = np.geomspace(0.05, 100.0, 300)  # m/s
 
 
@@ -67,10 +67,10 @@ def check_critical_euler_speed(student_function: Callable, seed: int = 0, cases:
     """
     rng = seeded_rng(seed)
     others = iter(random_vehicles(rng, 10 * cases))
-    runs: list[tuple[float, VehicleParams]] = [(0.05, _TABLE_I)]
+    runs: list[tuple[float, VehicleParams]] = [(0.05, TABLE_I)]
     while len(runs) < cases:
         ts = float(rng.uniform(0.01, 0.1))
-        car = _TABLE_I if len(runs) % 2 == 0 else next(others)
+        car = TABLE_I if len(runs) % 2 == 0 else next(others)
         if _has_crossing(ts, car):
             runs.append((ts, car))
     for ts, car in runs:
@@ -200,7 +200,7 @@ def check_understeer_gradient(student_function: Callable, seed: int = 0, cases: 
     needs on a circle of 50 m per m/s^2 of lateral acceleration.
     """
     rng = seeded_rng(seed)
-    cars = [_TABLE_I] + random_vehicles(rng, cases - 1)
+    cars = [TABLE_I] + random_vehicles(rng, cases - 1)
     for i, car in enumerate(cars):
         what = "understeer_gradient(params)"
         case = f"car {i}: {vehicle_text(car)}"

@@ -31,10 +31,10 @@ from ._checks import (
     as_array,
     assert_close,
     call_student,
+    cars_for_cases,
     describe,
     random_inputs,
     random_states,
-    random_vehicles,
     seeded_rng,
     vehicle_text,
 )
@@ -54,12 +54,7 @@ EXERCISES = (
              forbidden=("mpcbook.comparison",)),
 )
 
-_TABLE_I = VehicleParams()
 
-
-def _cars(rng: np.random.Generator, cases: int) -> list[VehicleParams]:
-    others = random_vehicles(rng, 8)
-    return [_TABLE_I if i % 2 == 0 else others[(i // 2) % len(others)] for i in range(cases)]
 
 
 
@@ -99,7 +94,7 @@ def check_secant_embedding(student_function: Callable, seed: int = 0, cases: int
     Z, U = random_states(rng, cases, vx=(2.0, 35.0)), random_inputs(rng, cases)
     anchors = Z[:, 4] + rng.uniform(-0.4, 0.4, cases)
     anchors[: cases // 10] = Z[: cases // 10, 4]  # the schedule on the anchor: e = 0 must not divide by 0
-    for i, car in enumerate(_cars(rng, cases)):
+    for i, car in enumerate(cars_for_cases(rng, cases)):
         z, u, anchor = Z[i], U[i], float(anchors[i])
         case = f"case {i}: {_case(z, u, car, anchor)}"
         A, B, c = _model(student_function, f"secant_embedding(case {i})", z, u, anchor, car)
@@ -137,7 +132,7 @@ def check_ltv_model(student_function: Callable, seed: int = 0, cases: int = 100)
     ``c_c = f(z_bar, u_bar) - A_c z_bar - B_c u_bar`` at seeded points, Table I and other cars (1e-8 relative)."""
     rng = seeded_rng(seed)
     Z, U = random_states(rng, cases, vx=(1.0, 35.0)), random_inputs(rng, cases)
-    for i, car in enumerate(_cars(rng, cases)):
+    for i, car in enumerate(cars_for_cases(rng, cases)):
         z, u = Z[i], U[i]
         case = f"case {i}: {_case(z, u, car)}"
         A, B, c = _model(student_function, f"ltv_model(case {i})", z, u, car)

@@ -154,8 +154,8 @@ def _rates_for_two_inputs_only(N, u_prev, rate):
     (_rates_without_u_prev, "limits .* at step 0 around 0, without u_prev"),
     (_rates_flipped_first_rows, r"its bounds are centred on .* the sign of the row and of u_prev in its bounds "
                                 "disagree"),
-    (_rates_identity, r"row \d+ bounds .* at step \d by itself: a rate limit bounds the change"),
-    (_rates_plus_sign, r"row \d+ has \+1 for .* and \+1 at step \d: it adds the two"),
+    (_rates_identity, r"Row \d+ bounds .* at step \d by itself: a rate limit bounds the change"),
+    (_rates_plus_sign, r"Row \d+ has \+1 for .* and \+1 at step \d: it adds the two"),
     (_rates_for_two_inputs_only, r"D has shape \(\d+, \d+\), expected"),
 ])
 def test_wrong_rate_rows_name_the_row(wrong, message):

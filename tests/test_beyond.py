@@ -240,7 +240,7 @@ def test_paper_obstacle_hard_secant_is_feasible_clears_and_costs_within_5_percen
     ref = run_closed_loop(nmpc_problem, make_controller("nmpc", nmpc_problem), sc.initial_state, sc.steps)
     assert res.summary["failures"] == 0 and set(res.status) == {"optimal"}
     assert res.summary["min_clearance_m"] >= 0.0 and res.summary["max_road_violation_m"] <= 1e-3
-    assert closed_loop_cost(res, hard) <= 1.05 * closed_loop_cost(ref, sc.mpc)  # issue 9's criterion
+    assert closed_loop_cost(res, hard) <= 1.05 * closed_loop_cost(ref, sc.mpc)  # at most 5 % dearer than soft
     assert res.summary["steering"]["peak_abs_delta_rad"] < sc.mpc.delta_max  # no chattering to the limit
 
 

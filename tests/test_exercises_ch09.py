@@ -3,8 +3,19 @@
 import numpy as np
 import pytest
 
-from mpcbook.exercises import CHECKS, ExerciseFailure, ExerciseNotAttempted, check_meeting_point, check_moving_clearance
-from mpcbook.exercises.solutions import ch09 as solution
+from mpcbook.constraints import meeting_point
+from mpcbook.course.solutions import load_solutions
+from mpcbook.exercises import (
+    CHECKS,
+    ExerciseFailure,
+    ExerciseNotAttempted,
+    ForbiddenCall,
+    check_meeting_point,
+    check_moving_clearance,
+)
+from mpcbook.metrics import path_clearance
+
+solution = load_solutions("ch09")
 
 
 def test_checks_are_listed():
@@ -47,3 +58,27 @@ def test_unfilled_stub_is_reported_as_not_attempted():
 
     with pytest.raises(ExerciseNotAttempted):
         check_meeting_point(stub)
+
+
+@pytest.mark.parametrize("check, borrowed, name", [
+    (check_meeting_point, meeting_point, "mpcbook.constraints.meeting_point"),
+    (check_moving_clearance, lambda path, times, ob: path_clearance(path, [ob], times)[0],
+     "mpcbook.metrics.path_clearance"),
+])
+def test_answers_calling_the_package_are_refused(check, borrowed, name):
+    with pytest.raises(ForbiddenCall, match=rf"Exercise 9\.\d asks you to write this yourself: your function called "
+                                            rf"{name}"):
+        check(borrowed)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_cases_built_with_a_known_answer_agree_with_the_package(seed):
+    """The check's constructed answers equal what mpcbook computes on the same cases."""
+    from mpcbook.exercises.ch09 import _clearance_case, _curved_case, _straight_case
+
+    rng = np.random.default_rng(seed)
+    for make in (_straight_case, _curved_case):
+        ref, ob, k = make(rng)
+        assert meeting_point(ob, ref, 0.05)[0] == k
+    path, times, ob, expected = _clearance_case(rng)
+    assert path_clearance(path, [ob], times)[0] == pytest.approx(expected, abs=1e-9)

@@ -21,7 +21,7 @@ from ..reference import horizon_window
 __all__ = ["ControlProblem", "ControlStep", "Controller", "STATUSES", "SOLVED", "LPVMPC_SOLVERS", "NMPC_SOLVERS",
            "admissible_input", "fallback_input"]
 
-#: Per-step statuses written to ``result.json`` (docs/reference.md).
+#: Per-step statuses written to ``result.json`` (docs/file-formats.md).
 STATUSES = ("optimal", "optimal_inaccurate", "infeasible", "solver_error", "fallback")
 #: Statuses of a solve whose solution a controller applies.
 SOLVED = ("optimal", "optimal_inaccurate")

@@ -426,8 +426,9 @@ def simulate(scenario: Any, controller: str, steps: int | None = None, *, solver
     steps : int, optional
         Closed-loop samples; the scenario's own number when ``None``.
     solver : str, optional
-        QP solver of the LPVMPC (``"osqp"`` by default, ``"clarabel"``, ``"osqp-fast"``); the NMPC always uses
-        IPOPT, so giving it one is an error.
+        The LPVMPC's backend (``"osqp"`` by default, ``"clarabel"``, ``"osqp-sparse"``, ``"daqp"``;
+        :data:`mpcbook.controllers.base.LPVMPC_SOLVERS`) or the NMPC's (``"ipopt"`` by default, ``"rti"``;
+        :data:`mpcbook.controllers.base.NMPC_SOLVERS`).
     progress : bool
         Show a progress bar on stderr.
     checkpoint : path, optional
@@ -444,7 +445,7 @@ def simulate(scenario: Any, controller: str, steps: int | None = None, *, solver
     Raises
     ------
     ValueError
-        An unknown option or controller, or a solver for the NMPC (the message names it).
+        An unknown option, controller or solver (the message names it).
     mpcbook.scenario.ScenarioError
         The scenario file is invalid, or ``steps`` does not fit its road.
     """
@@ -460,8 +461,6 @@ def simulate(scenario: Any, controller: str, steps: int | None = None, *, solver
     if unknown:
         raise ValueError(f"simulate: unknown option(s) {', '.join(unknown)}: the options are MPCParams fields "
                          f"({', '.join(sorted(fields))})")
-    if controller == "nmpc" and solver is not None:
-        raise ValueError("simulate: solver= applies to the lpvmpc only (the nmpc always uses IPOPT)")
     problem = sc.control_problem(sc.mpc.with_(**options) if options else None)
     ctrl = make_controller(controller, problem, solver=solver)
     return run_closed_loop(problem, ctrl, sc.initial_state, sc.steps, scenario=sc.name, progress=progress,

@@ -66,7 +66,8 @@ def test_simulate_runs_the_scenario_with_the_options(runs):
 
 @pytest.mark.parametrize("kwargs, message", [
     ({"horizn": 5}, "unknown option.*horizn"),
-    ({"solver": "osqp", "controller": "nmpc"}, "solver= applies to the lpvmpc only"),
+    ({"solver": "osqp", "controller": "nmpc"}, "solver: must be one of 'ipopt', 'rti' for the nmpc, got 'osqp'"),
+    ({"solver": "rti"}, "solver: must be one of .*'daqp'.* for the lpvmpc, got 'rti'"),
 ])
 def test_simulate_rejects_bad_options_with_one_line(kwargs, message):
     controller = kwargs.pop("controller", "lpvmpc")

@@ -65,24 +65,32 @@ def test_reproduce_writes_every_figure_and_run(reproduced):
 def test_report_tables_carry_our_numbers_and_the_papers(reproduced):
     text = (reproduced / "report.md").read_text()
     assert "Table III" in text and "Table IV" in text
+    from mpcbook.report import EXTRA_RUNS
+
     for scen, table in (("paper-rt", "Table III"), ("paper-obstacle", "Table IV")):
         block = text.split(table, 1)[1].split("##", 1)[0]
-        rows = {m.group(1): [float(v) for v in m.groups()[1:]] for m in re.finditer(
-            r"\| (Average|Maximum|Minimum) time \| ([\d.]+) ms \| ([\d.]+) ms \| ([\d.]+) ms \| ([\d.]+) ms \|", block)}
+        header = next(line for line in block.splitlines() if line.startswith("| | NMPC (ours)"))
+        assert [f"{title} (ours)" for title in EXTRA_RUNS.values()] == [c.strip() for c in header.split("|")[6:-1]]
+        rows = {m.group(1): [float(v) for v in re.findall(r"([\d.]+) ms", m.group(2))] for m in re.finditer(
+            r"^\| (Average|Maximum|Minimum) time \|(.*)$", block, flags=re.MULTILINE)}
         assert set(rows) == {"Average", "Maximum", "Minimum"}
+        columns = [(0, "nmpc"), (2, "lpvmpc")] + [(4 + i, run) for i, run in enumerate(EXTRA_RUNS)]
         for row, key, idx in (("Average", "mean", 0), ("Maximum", "max", 1), ("Minimum", "min", 2)):
-            for col, ctrl in ((0, "nmpc"), (2, "lpvmpc")):
-                d = json.loads((reproduced / f"{scen}-{ctrl}" / "result.json").read_text())
+            assert len(rows[row]) == 4 + len(EXTRA_RUNS)
+            for col, run in columns:
+                d = json.loads((reproduced / f"{scen}-{run}" / "result.json").read_text())
                 ours = 1e3 * np.asarray(d["solve_time_s"])
                 expected = {"mean": ours.mean(), "max": ours.max(), "min": ours.min()}[key]
-                assert rows[row][col] == pytest.approx(expected, abs=0.006)
-                assert rows[row][col + 1] == pytest.approx(1e3 * PAPER_TIMES[scen][ctrl][idx])
+                assert rows[row][col] == pytest.approx(expected, abs=0.006), (scen, row, run)
+            for col, ctrl in ((1, "nmpc"), (3, "lpvmpc")):
+                assert rows[row][col] == pytest.approx(1e3 * PAPER_TIMES[scen][ctrl][idx])
     assert "Machine:" in text and "Reading the differences" in text
-    split = re.findall(r"([\d.]+) ms per step, of which OSQP's own time \(its update, iterations and polish\) "
-                       r"([\d.]+) ms and Python ([\d.]+) ms \((paper-rt|paper-obstacle), medians\)", text)
-    assert {m[3] for m in split} == {"paper-rt", "paper-obstacle"}
-    for step, solver, python, scen in split:
-        d = json.loads((reproduced / f"{scen}-lpvmpc-fast" / "result.json").read_text())
+    titles = {title: run for run, title in EXTRA_RUNS.items()}
+    split = re.findall(r"(" + "|".join(map(re.escape, titles)) + r"): ([\d.]+) ms per step, of which the solver's "
+                       r"own time ([\d.]+) ms and Python ([\d.]+) ms \((paper-rt|paper-obstacle), medians\)", text)
+    assert {(titles[m[0]], m[4]) for m in split} == {(r, s) for r in EXTRA_RUNS for s in ("paper-rt", "paper-obstacle")}
+    for title, step, solver, python, scen in split:
+        d = json.loads((reproduced / f"{scen}-{titles[title]}" / "result.json").read_text())
         assert float(step) == pytest.approx(1e3 * np.median(d["solve_time_s"][1:]), abs=0.006)
         assert float(solver) == pytest.approx(1e3 * np.median(d["solver_own_time_s"][1:]), abs=0.006)
         assert float(python) == pytest.approx(float(step) - float(solver), abs=0.011)
@@ -95,21 +103,47 @@ def test_bench_json_schema(tmp_path):
                            str(path)], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     d = json.loads(path.read_text())
-    assert set(d) >= {"machine", "repeat", "floor", "scenarios", "horizon_sweep", "missing"}
+    assert set(d) >= {"machine", "repeat", "reference", "scenarios", "horizon_sweep", "growth_exponent", "missing"}
     assert set(d["scenarios"]) == {"paper-rt", "paper-obstacle"}
-    from mpcbook.bench import OPTIONAL_PATHS, PATHS
+    from mpcbook.bench import OPTIONAL_PATHS, PATHS, REFERENCE, SWEEP_PATHS, growth_exponent
 
+    assert d["reference"] == REFERENCE == "nmpc-ipopt"
+    assert {"lpvmpc-condensed-daqp", "nmpc-rti", "lpvmpc-osqp-sparse"} <= set(PATHS)
     for rows in d["scenarios"].values():
         assert set(PATHS) - set(OPTIONAL_PATHS) <= set(rows)  # only an optional peer may be missing
         assert set(d["missing"]) <= set(OPTIONAL_PATHS)
         for name, st in rows.items():
-            for key in ("median_s", "mean_s", "min_s", "max_s", "first_step_s", "setup_s", "ratio_to_floor"):
+            for key in ("median_s", "mean_s", "min_s", "max_s", "first_step_s", "setup_s", "speedup", "path_gap_m",
+                        "failures", "rms_position_error_m"):
                 assert key in st, (name, key)
             assert 0 < st["min_s"] <= st["median_s"] <= st["max_s"]
-            if d["floor"] in rows:
-                assert st["ratio_to_floor"] == pytest.approx(st["median_s"] / rows[d["floor"]]["median_s"])
+            assert st["speedup"] == pytest.approx(rows[REFERENCE]["median_s"] / st["median_s"])
+            assert st["path_gap_m"] >= 0.0 and (name != REFERENCE or st["path_gap_m"] == 0.0)
             if name not in OPTIONAL_PATHS:  # our paths report the solver's own time, a part of each step
                 assert 0 < st["solver_median_s"] <= st["median_s"], name
+        # the fast backends solve the readable path's QP: the same plan, hence the same closed loop
+        gap = np.max(np.abs(rows["lpvmpc-condensed-daqp"]["rms_position_error_m"]
+                            - rows["lpvmpc-cvxpy-osqp"]["rms_position_error_m"]))
+        assert gap < 1e-6
     for why in d["missing"].values():
         assert isinstance(why, str) and why
-    assert "ratio" in proc.stdout and "horizon sweep" in proc.stdout and "solver" in proc.stdout
+    # the horizon sweep: every sweep path at each horizon run, and the exponent is the fit of its medians
+    assert set(d["horizon_sweep"]) == set(SWEEP_PATHS) and set(d["growth_exponent"]) == set(SWEEP_PATHS)
+    for name, rows in d["horizon_sweep"].items():
+        assert set(rows) == {"8", "16"}  # --quick sweeps the two shortest horizons
+        Ns = sorted(rows, key=int)
+        expected = np.log(rows[Ns[1]]["median_s"] / rows[Ns[0]]["median_s"]) / np.log(int(Ns[1]) / int(Ns[0]))
+        assert d["growth_exponent"][name] == pytest.approx(expected, rel=1e-9)
+        assert growth_exponent([8, 16], [rows["8"]["median_s"], rows["16"]["median_s"]]) == pytest.approx(expected)
+    assert "speed-up" in proc.stdout and "horizon sweep" in proc.stdout and "solver" in proc.stdout
+    assert "growth" in proc.stdout
+
+
+def test_growth_exponent_recovers_a_power_law():
+    from mpcbook.bench import SWEEP_HORIZONS, growth_exponent
+
+    Ns = list(SWEEP_HORIZONS)
+    assert growth_exponent(Ns, [3e-4 * n**1.7 for n in Ns]) == pytest.approx(1.7, abs=1e-12)
+    # least squares, not the end points: noise on the middle horizons moves it
+    noisy = [3e-4 * n**1.7 * f for n, f in zip(Ns, (1.0, 1.3, 0.8, 1.0), strict=True)]
+    assert growth_exponent(Ns, noisy) != pytest.approx(1.7, abs=1e-3)

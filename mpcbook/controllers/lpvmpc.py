@@ -18,7 +18,7 @@ The pieces, one module each:
 * :mod:`mpcbook.prediction`: ``A_i, B_i, c_i`` of the chosen embedding (``c = 0`` for the paper's);
 * :mod:`.qp`: the stage-wise description of Problem 2 that every backend solves;
 * :mod:`.backends`: the solvers (``solver``: the readable CVXPY problem with OSQP or Clarabel, the
-  persistent sparse OSQP);
+  persistent sparse OSQP, the condensed QP on DAQP);
 * :mod:`.receding`: iterated scheduling, the Clarabel backup, the retry and the fallback.
 
 Every option is a field of :class:`~mpcbook.params.MPCParams` (``problem.mpc``), validated there:

@@ -126,6 +126,19 @@ horizon = [6, 10]
     assert spec.fingerprint()["scenario_sha256"] == spec.scenario_sha256 and "runs" not in spec.fingerprint()
 
 
+def test_the_shipped_campaign_specs_load():
+    """``campaigns/*.toml`` are what a user copies first: each must be a valid spec, drawn in range."""
+    shipped = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.toml"))
+    assert shipped
+    for path in shipped:
+        spec = load_spec(path)
+        assert spec.runs >= 1 and spec.controllers
+        for r in (0, spec.runs - 1):
+            values, _ = draw(spec, r)
+            for key, (low, high) in spec.vary.items():
+                assert low <= values[key] <= high, (path.name, key)
+
+
 def test_cli_spec_errors_exit_2_with_one_line(tmp_path, capsys):
     path = _spec(tmp_path, BASE + "[vary]\nobstacle_radius = [0.0, 1.0]\n")
     assert main(["campaign", str(path), "--out", str(tmp_path / "o")]) == 2

@@ -29,23 +29,35 @@ road is re-timed to brake, as the file would be):
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..scenario import Scenario, parse_scenario
 from .roadframe import RoadFrame, road_coordinates, road_point
 
-if TYPE_CHECKING:  # the spec module validates with apply_draw: no import back at run time
-    from .spec import CampaignSpec
-
 __all__ = ["draw", "apply_draw"]
+
+
+class DrawSpec(Protocol):
+    """What a draw reads of :class:`mpcbook.campaign.spec.CampaignSpec` (which validates with
+    :func:`apply_draw`, so this module cannot import it back)."""
+
+    seed: int
+    vary: dict
+    scenario_data: dict
+    source: str
+    scenario_source: str
+    steps: int | None
+
+    def key(self, name: str) -> Any: ...
+
 
 _POSITION_KEYS = ("obstacle_offset", "obstacle_shift")
 _SPEED_KEYS = ("obstacle_speed", "obstacle_lateral_speed")
 
 
-def draw(spec: CampaignSpec, run: int) -> tuple[dict, list[int] | None]:
+def draw(spec: DrawSpec, run: int) -> tuple[dict, list[int] | None]:
     """The values of draw ``run`` and, with ``obstacle_count``, the indices of the obstacles present.
 
     Returns
@@ -75,7 +87,7 @@ def _road_frame(data: dict, source: str) -> RoadFrame:
     return RoadFrame(np.column_stack([sc.road_x, sc.road_y]))
 
 
-def apply_draw(spec: CampaignSpec, values: dict, subset: list[int] | None) -> Scenario:
+def apply_draw(spec: DrawSpec, values: dict, subset: list[int] | None) -> Scenario:
     """The scenario of one draw (module notes); raises :class:`~mpcbook.scenario.ScenarioError` if invalid."""
     data = copy.deepcopy(spec.scenario_data)
     source = f"{spec.source} (draw of {spec.scenario_source})"

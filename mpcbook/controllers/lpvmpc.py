@@ -36,12 +36,12 @@ from .algorithm1 import Algorithm1
 from .backends import BACKENDS, CvxpyBackend, make_backend
 from .base import ControlProblem, ControlStep
 from .qp import QPLayout
-from .receding import RecedingHorizon
+from .receding import PolicyController, RecedingHorizon
 
 __all__ = ["LPVMPC"]
 
 
-class LPVMPC:
+class LPVMPC(PolicyController):
     """LPVMPC (Problem 2 + Algorithm 1) on a chosen backend; every option comes from ``problem.mpc``.
 
     Parameters
@@ -80,12 +80,3 @@ class LPVMPC:
     def step(self, k: int, z: np.ndarray, u_prev: np.ndarray) -> ControlStep:
         """Input for sample ``k`` from the measured state ``z`` and the input applied at ``k - 1``."""
         return self.policy.step(k, z, u_prev)
-
-    def reset(self) -> None:
-        """Forget the previous plan; the next :meth:`step` starts like ``k = 0``."""
-        self.policy.reset()
-
-    @property
-    def last_qp(self):
-        """The :class:`~.qp.StageQP` of the last step (``None`` before the first)."""
-        return self.policy.last_qp

@@ -40,7 +40,7 @@ from .algorithm1 import Algorithm1, rollout, schedule_change
 from .base import SOLVED, ControlStep, admissible_input
 from .qp import QPSolution, StageQP
 
-__all__ = ["Backend", "RecedingHorizon"]
+__all__ = ["Backend", "RecedingHorizon", "PolicyController"]
 
 
 class Backend(Protocol):
@@ -196,3 +196,18 @@ class RecedingHorizon:
         u, states, inputs = self.algorithm.fallback(z_safe, u_prev)
         info = {**info, "fallback": True}
         return ControlStep(u=u, status=status, predicted_states=states, predicted_inputs=inputs, info=info)
+
+
+class PolicyController:
+    """What a controller driven by a :class:`RecedingHorizon` (its ``policy``) shares: reset, last QP."""
+
+    policy: RecedingHorizon
+
+    def reset(self) -> None:
+        """Forget the previous plan; the next ``step`` starts like ``k = 0``."""
+        self.policy.reset()
+
+    @property
+    def last_qp(self) -> StageQP | None:
+        """The :class:`~.qp.StageQP` of the last step (``None`` before the first)."""
+        return self.policy.last_qp

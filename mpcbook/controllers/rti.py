@@ -39,12 +39,12 @@ from .backends.cvxpy_qp import CvxpyBackend
 from .base import ControlProblem, ControlStep
 from .nmpc import obstacle_parameters, push_to_free_side
 from .qp import QPLayout
-from .receding import RecedingHorizon
+from .receding import PolicyController, RecedingHorizon
 
 __all__ = ["RTI"]
 
 
-class RTI:
+class RTI(PolicyController):
     """The NMPC's Problem 1 by real-time iteration (``make_controller("nmpc", problem, solver="rti")``).
 
     Parameters
@@ -93,12 +93,3 @@ class RTI:
                     states = guess.T
             alg.plan_states = states
         return self.policy.step(k, z, u_prev)
-
-    def reset(self) -> None:
-        """Forget the linearisation point; the next :meth:`step` starts like ``k = 0``."""
-        self.policy.reset()
-
-    @property
-    def last_qp(self):
-        """The :class:`~.qp.StageQP` of the last step."""
-        return self.policy.last_qp

@@ -225,8 +225,9 @@ def jacobians(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[np.n
 
     Returns
     -------
-    J_z : numpy.ndarray, shape (6, 6) or (N, 6, 6)
-    J_u : numpy.ndarray, shape (6, 2) or (N, 6, 2)
+    J_z, J_u : numpy.ndarray
+        Shapes (6, 6) and (6, 2) for one point, (N, 6, 6) and (N, 6, 2) for N points; units of
+        eq. (3)'s derivatives (1/s for the kinematic rows, per input unit for ``J_u``).
     """
     single = np.ndim(z) == 1
     Z, U = _checked(z, u)

@@ -102,15 +102,27 @@ def test_sparse_osqp_backend_gives_the_readable_plan(changes):
 class Lockstep:
     """The readable backend, with every QP it solves also solved by the other backends and compared."""
 
+    #: The condensed Hessian's condition number beyond which DAQP may stall (its iteration limit) where the
+    #: sparse form solves: forward Euler is unstable below 10 m/s, so at low speed the prediction's powers of
+    #: A(p) grow (the blocked road's stop: 1.9e11 at about 2 m/s, where DAQP stalls; at most 1e6 elsewhere).
+    ILL_CONDITIONED = 1e10
+
     def __init__(self, readable, others):
         self.readable, self.others, self.name = readable, others, readable.name
         self.worst = {o.name: 0.0 for o in others}
         self.solved = 0
+        self.stalled = []  # (backend, condition number of its Hessian) for each accepted stall
 
     def solve(self, qp):
         ref = self.readable.solve(qp)
         for other in self.others:
             res = other.solve(qp)
+            if res.status == "solver_error" and ref.status == "optimal" and hasattr(other, "qp"):
+                # a stall (never a wrong answer) on an ill-conditioned condensed QP: the policy's backup solves it
+                condition = np.linalg.cond(other.qp.fill(qp)[0])
+                assert condition > self.ILL_CONDITIONED, (other.name, res.info, condition)
+                self.stalled.append((other.name, condition))
+                continue
             assert res.status == ref.status, (other.name, res.status, ref.status)
             if ref.status == "optimal":
                 gap = max(np.abs(res.states - ref.states).max(), np.abs(res.inputs - ref.inputs).max())
@@ -134,6 +146,8 @@ def test_every_backend_equals_the_readable_problem_on_every_step(name):
     assert lockstep.solved >= sc.steps
     for other, gap in lockstep.worst.items():
         assert gap < 1e-6, (other, gap)
+    # stalls only where the speed falls far below forward Euler's stability limit: the blocked road's stop
+    assert not lockstep.stalled or (name.endswith("blocked-road.toml") and len(lockstep.stalled) <= 0.2 * sc.steps)
 
 
 def test_matrix_condensing_equals_the_scalar_one(monkeypatch):
@@ -186,6 +200,21 @@ def test_closed_loop_of_every_backend_equals_the_readable_one(solver):
     other = run_closed_loop(problem, make_controller("lpvmpc", problem, solver=solver), sc.initial_state, sc.steps)
     assert other.summary["failures"] == 0 and other.solver == solver
     assert np.abs(other.states - ref.states).max() < 1e-6
+
+
+@pytest.mark.slow
+def test_a_stalled_condensed_qp_is_handed_to_the_backup_and_the_closed_loop_is_unchanged():
+    """The blocked road brakes to about 2 m/s, where the condensed Hessian's condition number passes 1e11 and
+    DAQP stalls: the policy gives the same QP to Clarabel, recorded per step, and the loop is the readable one."""
+    sc = load_scenario(str(Path(__file__).parent / "scenarios" / "blocked-road.toml"))
+    problem = sc.control_problem()
+    ref = run_closed_loop(problem, LPVMPC(problem), sc.initial_state, sc.steps)
+    fast = run_closed_loop(problem, make_controller("lpvmpc", problem, solver="daqp"), sc.initial_state, sc.steps)
+    assert fast.summary["failures"] == 0 and set(fast.status) == {"optimal"}
+    backed_up = [k for k, info in enumerate(fast.infos) if info.get("backup_solver")]
+    assert backed_up and all(fast.infos[k]["backup_solver"] == "cvxpy-clarabel" for k in backed_up)
+    assert np.all(fast.states[backed_up, 2] < 4.0)  # only at low speed
+    assert np.abs(fast.states - ref.states).max() < 1e-6
 
 
 def test_sparse_backend_without_obstacles_and_infinite_box():

@@ -27,3 +27,19 @@ def rate_rows(N: int, u_prev: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray,
     lo[:m] += u_prev
     hi[:m] += u_prev
     return D, lo, hi
+
+
+def condensed_prediction(A: np.ndarray, B: np.ndarray, c: np.ndarray,
+                         z0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """z_{1..N} = Phi z0 + Gamma u + w: block row i is z_{i+1} = A_i z_i + B_i u_i + c_i applied to block row i - 1."""
+    N, n, m = B.shape
+    Phi, Gamma, w = np.zeros((N * n, n)), np.zeros((N * n, N * m)), np.zeros(N * n)
+    prev_Phi, prev_Gamma, prev_w = np.eye(n), np.zeros((n, N * m)), np.zeros(n)  # z_0 = z0
+    for i in range(N):
+        rows = slice(n * i, n * (i + 1))
+        Phi[rows] = A[i] @ prev_Phi
+        Gamma[rows] = A[i] @ prev_Gamma
+        Gamma[rows, m * i:m * (i + 1)] += B[i]
+        w[rows] = A[i] @ prev_w + c[i]
+        prev_Phi, prev_Gamma, prev_w = Phi[rows], Gamma[rows], w[rows]
+    return Phi, Gamma, w

@@ -5,12 +5,14 @@ import pytest
 
 from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import schedule_from_plan, shifted_plan
+from mpcbook.controllers.backends.condensed import CondensedQP
 from mpcbook.course.solutions import load_solutions
 from mpcbook.exercises import (
     CHECKS,
     ExerciseFailure,
     ExerciseNotAttempted,
     ForbiddenCall,
+    check_condensed_prediction,
     check_lean_objective,
     check_rate_rows,
     check_shifted_schedule,
@@ -23,15 +25,17 @@ solution = load_solutions("ch05")
 
 
 def test_checks_are_listed():
-    assert CHECKS["ch05"] == ("check_shifted_schedule", "check_lean_objective", "check_rate_rows")
+    assert CHECKS["ch05"] == ("check_shifted_schedule", "check_lean_objective", "check_rate_rows",
+                              "check_condensed_prediction")
 
 
 @pytest.mark.parametrize("check, answer", [
     (check_shifted_schedule, solution.shifted_schedule),
     (check_lean_objective, solution.lean_objective),
     (check_rate_rows, solution.rate_rows),
+    (check_condensed_prediction, solution.condensed_prediction),
 ])
-@pytest.mark.parametrize("seed", [0, 7])
+@pytest.mark.parametrize("seed", [0, 7, 23])
 def test_solutions_pass(check, answer, seed):
     assert check(answer, seed=seed).passed
 
@@ -194,3 +198,128 @@ def test_stub_is_not_attempted(capsys):
         check_rate_rows(stub)
     assert run_check(check_lean_objective, stub) is None
     assert "Not attempted yet" in capsys.readouterr().out
+
+
+def _condensed_with(change):
+    """The reference answer with one block changed by ``change(A, B, c, Phi, Gamma, w)``."""
+    def answer(A, B, c, z0):
+        return change(A, B, c, *solution.condensed_prediction(A, B, c, z0))
+    return answer
+
+
+def _gamma_full(A, B, c, Phi, Gamma, w):
+    N, n, m = B.shape
+    for i in range(N):
+        for j in range(i + 1, N):
+            Gamma[n * i:n * (i + 1), m * j:m * (j + 1)] = B[j]  # u_j acting on z_{i+1} before it is applied
+    return Phi, Gamma, w
+
+
+def _phi_from_z0(A, B, c, Phi, Gamma, w):
+    n = A.shape[1]
+    return np.vstack([np.eye(n), Phi[:-n]]), Gamma, w  # z_0 .. z_{N-1}: one power short
+
+
+def _gamma_one_power_short(A, B, c, Phi, Gamma, w):
+    N, n, m = B.shape
+    Gamma = np.zeros_like(Gamma)
+    for j in range(N):
+        x = B[j]
+        Gamma[n * j:n * (j + 1), m * j:m * (j + 1)] = x
+        for i in range(j + 1, N):
+            Gamma[n * i:n * (i + 1), m * j:m * (j + 1)] = x  # the power of block (i - 1, j)
+            x = A[i] @ x
+    return Phi, Gamma, w
+
+
+def _gamma_one_power_too_many(A, B, c, Phi, Gamma, w):
+    N, n, m = B.shape
+    Gamma = np.zeros_like(Gamma)
+    for j in range(N):
+        x = B[j]
+        for i in range(j, N):
+            x = A[i] @ x  # A_j applied to u_j as well
+            Gamma[n * i:n * (i + 1), m * j:m * (j + 1)] = x
+    return Phi, Gamma, w
+
+
+def _gamma_zero_diagonal(A, B, c, Phi, Gamma, w):
+    N, n, m = B.shape
+    for i in range(N):
+        Gamma[n * i:n * (i + 1), m * i:m * (i + 1)] = 0.0
+    return Phi, Gamma, w
+
+
+def _phi_reversed(A, B, c, Phi, Gamma, w):
+    M, blocks = np.eye(A.shape[1]), []
+    for Ai in A:
+        M = M @ Ai  # A_0 A_1 .. A_i
+        blocks.append(M)
+    return np.vstack(blocks), Gamma, w
+
+
+@pytest.mark.parametrize("wrong, message", [
+    (lambda A, B, c, Phi, Gamma, w: (Phi, Gamma, 0.0 * w), "The vector w is zero: the affine terms c_i are missing"),
+    (lambda A, B, c, Phi, Gamma, w: (Phi, Gamma, np.cumsum(c, axis=0).ravel()), r"Block i of w is c_0 \+ .. \+ c_i"),
+    (lambda A, B, c, Phi, Gamma, w: (Phi, Gamma, c.ravel()), "Block i of w is c_i alone"),
+    (_gamma_full, r"Gamma is not block lower-triangular: block \(0, 1\)"),
+    (_phi_from_z0, "Phi is one step behind: its block 0 is the identity"),
+    (_gamma_one_power_short, r"Block \(1, 0\) of Gamma \(rows of z_2, columns of u_0\) is one step short"),
+    (_gamma_one_power_too_many, r"Block \(0, 0\) of Gamma .* has one step too many"),
+    (_gamma_zero_diagonal, r"Block \(0, 0\) of Gamma is zero"),
+    (_phi_reversed, "Phi multiplies the A_i in the wrong order"),
+])
+def test_wrong_condensed_predictions_name_the_block(wrong, message):
+    with pytest.raises(ExerciseFailure, match=message) as err:
+        check_condensed_prediction(_condensed_with(wrong))
+    assert "A_i .. A_{j+1} B_j" not in str(err.value)  # the hint names the block, not its formula
+
+
+def test_condensed_prediction_blocks_are_named_when_nothing_else_fits():
+    def phi_last_block_wrong(A, B, c, Phi, Gamma, w):
+        Phi[-1, 0] += 1.0
+        return Phi, Gamma, w
+
+    with pytest.raises(ExerciseFailure, match=r"Block 3 of Phi \(rows 9..11, the rows of z_4\) is wrong \(the blocks "
+                                              r"before it are right\)"):
+        check_condensed_prediction(_condensed_with(phi_last_block_wrong))
+
+
+def test_condensed_prediction_shapes_are_explained():
+    with pytest.raises(ExerciseFailure, match=r"Gamma has shape \(4, 3, 4, 2\), expected \(12, 8\)"):
+        check_condensed_prediction(_condensed_with(lambda A, B, c, Phi, Gamma, w:
+                                                   (Phi, Gamma.reshape(4, 3, 4, 2), w)))
+
+
+def _condense_by_the_package(A, B, c, z0):
+    CondensedQP(make_controller("lpvmpc", load_scenario("paper-rt").control_problem()).algorithm.layout)
+    raise AssertionError("not reached")  # the guard stops the answer at the package's condensing
+
+
+def _condense_by_the_backend(A, B, c, z0):
+    make_controller("lpvmpc", load_scenario("paper-rt").control_problem(), solver="daqp")
+    raise AssertionError("not reached")
+
+
+@pytest.mark.parametrize("borrowed, name", [
+    (_condense_by_the_package, r"CondensedQP\.__init__"),
+    (_condense_by_the_backend, r"CondensedDAQPBackend\.__init__"),
+])
+def test_condensed_prediction_from_the_package_is_refused(borrowed, name):
+    with pytest.raises(ForbiddenCall, match=r"Exercise 5\.4 asks you to write this yourself: your function called "
+                                            rf"mpcbook\.controllers\.backends\.condensed\.{name}"):
+        check_condensed_prediction(borrowed)
+
+
+def test_the_solution_matches_the_controllers_condensing():
+    """The reference answer's Gamma and w reproduce the condensed backend's plan from its own inputs."""
+    scenario = load_scenario("paper-rt")
+    controller = make_controller("lpvmpc", scenario.control_problem(), solver="daqp")
+    z, u_prev = scenario.initial_state.copy(), np.zeros(2)
+    for k in range(3):
+        step = controller.step(k, z, u_prev)
+        qp = controller.last_qp
+        Phi, Gamma, w = solution.condensed_prediction(qp.A, qp.B, qp.c, qp.z0)
+        plan = Phi @ qp.z0 + Gamma @ np.asarray(step.predicted_inputs).ravel() + w
+        assert np.allclose(qp.to_world(np.vstack([qp.z0, plan.reshape(-1, 6)])), step.predicted_states, atol=1e-8)
+        z, u_prev = step.predicted_states[1], step.u

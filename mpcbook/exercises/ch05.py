@@ -4,12 +4,16 @@
 * :func:`check_lean_objective`: the linear term and constant that make (14a) a quadratic
   form of the decision variables (the lean form CVXPY canonicalises to the hand-sized QP).
 * :func:`check_rate_rows`: the input-rate limits of Sec. IV as rows ``lo <= D u <= hi``.
+* :func:`check_condensed_prediction`: the stacked prediction of eq. (13) and (14b),
+  ``z_{1..N} = Phi z_0 + Gamma u + w``, with which the condensed backend eliminates the states.
 
 Where the expected values come from: the schedule check draws the schedule first and builds
 a plan that must produce it (so the check holds the expected answer without computing it
 from a plan); the lean objective is tested by its defining identity at random points, and a
 wrong linear term is recovered entry by entry from that identity; the rate rows by the
-sequences they must accept and reject, for one, two and three inputs.
+sequences they must accept and reject, for one, two and three inputs; the condensed prediction
+by a plain rollout ``z_{i+1} = A_i z_i + B_i u_i + c_i`` from random ``z_0`` and ``u``, and, to
+say which block is wrong, by rollouts of unit vectors (superposition), never by a product formula.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from ._checks import (
 )
 from ._registry import Exercise, exercise_check
 
-__all__ = ["check_shifted_schedule", "check_lean_objective", "check_rate_rows"]
+__all__ = ["check_shifted_schedule", "check_lean_objective", "check_rate_rows", "check_condensed_prediction"]
 
 #: Chapter 5's exercises; ``forbidden`` names the package code each answer may not call.
 #: (Algorithm 1's schedule functions are named one by one: they are the answer of 5.1.)
@@ -44,6 +48,10 @@ EXERCISES = (
              forbidden=("mpcbook.controllers",)),
     Exercise("5.3", "the rate limits as rows", "my_rate_rows", "check_rate_rows", points=3,
              forbidden=("mpcbook.controllers",)),
+    # the package condenses in CondensedQP (its DAQP backend builds one): the whole module is off
+    Exercise("5.4", "the condensed prediction", "my_condensed_prediction", "check_condensed_prediction", points=3,
+             forbidden=("mpcbook.controllers.backends.condensed.CondensedQP",
+                        "mpcbook.controllers.backends.condensed")),
 )
 
 _P_NAMES = ("vx", "vy", "delta", "psi")
@@ -280,3 +288,156 @@ def check_rate_rows(student_function: Callable, seed: int = 0, cases: int = 40) 
                                   f"e.g. {name} changes by {steps[k, j]:+.4g} {which}, limit {rate[j]:.4g}) violates "
                                   f"row {row}: {lo[row]:.4g} <= {Du[row]:.4g} <= {hi[row]:.4g} is false. {diagnosis}")
     return CheckResult("check_rate_rows", cases, seed)
+
+
+def _rollout(A: np.ndarray, B: np.ndarray, c: np.ndarray, z0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``z_1 .. z_N`` of ``z_{i+1} = A_i z_i + B_i u_i + c_i``, stacked; columns of ``z0`` and ``u`` run side by side.
+
+    ``A`` (N, n, n), ``B`` (N, n, m), ``c`` (N, n); ``z0`` (n, k) and ``u`` (N, m, k) hold ``k``
+    initial states and input sequences; the result has shape (N n, k).
+    """
+    z, out = z0, []
+    for i in range(len(A)):
+        z = A[i] @ z + B[i] @ u[i] + c[i][:, None]
+        out.append(z)
+    return np.vstack(out)
+
+
+def _true_blocks(A: np.ndarray, B: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(Phi, Gamma, w)`` by superposition: rollouts of the unit initial states, unit inputs and of ``c`` alone."""
+    N, n, m = B.shape
+    zero_c = np.zeros_like(c)
+    Phi = _rollout(A, B, zero_c, np.eye(n), np.zeros((N, m, n)))
+    units = np.eye(N * m).reshape(N, m, N * m)  # column j * m + l: input l of step j set to 1
+    Gamma = _rollout(A, B, zero_c, np.zeros((n, N * m)), units)
+    w = _rollout(A, B, c, np.zeros((n, 1)), np.zeros((N, m, 1)))[:, 0]
+    return Phi, Gamma, w
+
+
+def _same(got: np.ndarray, want: np.ndarray) -> bool:
+    return bool(np.allclose(got, want, rtol=1e-9, atol=1e-9 * (1.0 + float(np.abs(want).max(initial=0.0)))))
+
+
+def _diagnose_phi(Phi: np.ndarray, true: np.ndarray, A: np.ndarray, n: int) -> str:
+    N = len(A)
+    behind = np.vstack([np.eye(n), true[:-n]])  # the blocks of z_0 .. z_{N-1}
+    if _same(Phi, behind):
+        return ("Phi is one step behind: its block 0 is the identity (z_0 itself). The stack starts at z_1: block i "
+                "is how z_0 moves z_{i+1}, through the i + 1 steps 0..i.")
+    # the same products multiplied in the opposite order (A_0 A_1 .. A_i), by the rollout of the transposes
+    transposed = np.transpose(A, (0, 2, 1))
+    reversed_order = _rollout(transposed, np.zeros((N, n, 1)), np.zeros((N, n)), np.eye(n), np.zeros((N, 1, n)))
+    reversed_order = np.vstack([reversed_order[n * i:n * (i + 1)].T for i in range(N)])
+    if N > 1 and _same(Phi, reversed_order) and not _same(Phi, true):
+        return ("Phi multiplies the A_i in the wrong order: the step taken last acts last, so its matrix stands "
+                "leftmost in the product.")
+    i = next(i for i in range(N) if not _same(Phi[n * i:n * (i + 1)], true[n * i:n * (i + 1)]))
+    return (f"block {i} of Phi (rows {n * i}..{n * (i + 1) - 1}, the rows of z_{i + 1}) is wrong"
+            + (" (the blocks before it are right)" if i else "") + ": it is what z_0 becomes after the steps "
+            f"0..{i} with no input and no affine term.")
+
+
+def _diagnose_gamma(Gamma: np.ndarray, true: np.ndarray, A: np.ndarray, B: np.ndarray) -> str:
+    N, n, m = B.shape
+
+    def block(M: np.ndarray, i: int, j: int) -> np.ndarray:
+        return M[n * i:n * (i + 1), m * j:m * (j + 1)]
+
+    upper = [(i, j) for i in range(N) for j in range(i + 1, N) if np.abs(block(Gamma, i, j)).max() > 1e-12]
+    if upper:
+        i, j = upper[0]
+        return (f"Gamma is not block lower-triangular: block ({i}, {j}) (the effect of u_{j} on z_{i + 1}) is "
+                f"non-zero, but u_{j} is applied at step {j}, after z_{i + 1} is reached; z_{i + 1} depends on "
+                + (f"u_0 .. u_{i} only." if i else "u_0 only."))
+    diag = [i for i in range(N) if np.abs(block(Gamma, i, i)).max() <= 1e-12 < np.abs(B[i]).max()]
+    if diag:
+        return (f"block ({diag[0]}, {diag[0]}) of Gamma is zero: u_{diag[0]} already moves z_{diag[0] + 1}, in "
+                "the very step it is applied (eq. (14b)).")
+    for i in range(N):
+        for j in range(i + 1):
+            got, want = block(Gamma, i, j), block(true, i, j)
+            if _same(got, want):
+                continue
+            where = f"block ({i}, {j}) of Gamma (rows of z_{i + 1}, columns of u_{j})"
+            if i > j and _same(got, block(true, i - 1, j)):
+                return (f"{where} is one step short: it is the effect of u_{j} on z_{i}, not on z_{i + 1}. Count "
+                        f"the steps u_{j} passes through after it is applied.")
+            if i > j and _same(got, B[j]):
+                return (f"{where} is B_{j} alone: u_{j} enters z_{j + 1}, and every step after that carries it "
+                        f"on like a state.")
+            # u_j entering one step early (at z_j instead of z_{j+1}): B_j u_j carried through A_j .. A_i
+            early = _rollout(A[j:], np.zeros((N - j, n, 1)), np.zeros((N - j, n)), B[j], np.zeros((N - j, 1, m)))
+            if _same(got, early[n * (i - j):n * (i - j + 1)]):
+                return (f"{where} has one step too many: it carries u_{j} through A_{j} as well, but A_{j} acts "
+                        f"on z_{j}, before u_{j} has entered.")
+            return (f"{where} is wrong (the blocks before it, row after row, are right): it is how a unit "
+                    f"change of u_{j} moves z_{i + 1} when everything else is zero; follow it from the step it "
+                    f"enters.")
+    return ""
+
+
+def _diagnose_w(w: np.ndarray, true: np.ndarray, c: np.ndarray) -> str:
+    N, n = c.shape
+    if np.abs(w).max(initial=0.0) <= 1e-12:
+        return ("the vector w is zero: the affine terms c_i are missing. They vanish for the paper's embedding "
+                "(eq. (13)) but not for the secant and LTV models, and they never cancel.")
+    if _same(w, np.cumsum(c, axis=0).ravel()):
+        return ("block i of w is c_0 + .. + c_i: a c_j added at step j is carried on by the later steps like a "
+                "state, not just summed.")
+    if _same(w, c.ravel()):
+        return "block i of w is c_i alone: the c_j of the earlier steps are still in z_{i+1}."
+    if _same(w, np.concatenate([np.zeros(n), true[:-n]])):
+        return "the vector w is one step behind: its block i is the affine part of z_i; the stack starts at z_1."
+    i = next(i for i in range(N) if not _same(w[n * i:n * (i + 1)], true[n * i:n * (i + 1)]))
+    before = " (the blocks before it are right)" if i else ""
+    return f"block {i} of w (the affine part of z_{i + 1}) is wrong{before}: it is z_{i + 1} with z_0 = 0 and no input."
+
+
+@exercise_check
+def check_condensed_prediction(student_function: Callable, seed: int = 0, cases: int = 30) -> CheckResult:
+    """Check ``student_function(A, B, c, z0) -> (Phi, Gamma, w)``, the stacked prediction of (14b).
+
+    ``A`` (N, n, n), ``B`` (N, n, m) and ``c`` (N, n) are the matrices and affine terms of the
+    steps ``i = 0..N-1``, ``z0`` (n,) the initial state. With ``z = [z_1; ..; z_N]`` (length
+    ``N n``) and ``u = [u_0; ..; u_{N-1}]`` (length ``N m``) stacked, the answer satisfies
+    ``z = Phi z0 + Gamma u + w`` for every ``u``: ``Phi`` (N n, n), ``Gamma`` (N n, N m), ``w`` (N n,).
+    Verified against rollouts ``z_{i+1} = A_i z_i + B_i u_i + c_i`` from random ``z0`` and ``u``
+    (time-varying ``A_i``, ``n`` from 1 to 7, ``m`` from 1 to 3); tolerance 1e-9 relative.
+    """
+    rng = seeded_rng(seed)
+    for case in range(cases):
+        N = int(rng.integers(1, 9)) if case else 4
+        n, m = (int(rng.integers(1, 8)), int(rng.integers(1, 4))) if case else (3, 2)
+        A = np.eye(n) + rng.normal(0.0, 0.35 / np.sqrt(n), (N, n, n))
+        B = rng.normal(0.0, 1.0, (N, n, m))
+        c = rng.normal(0.0, 1.0, (N, n))
+        z0 = rng.normal(0.0, 2.0, n)
+        what = f"condensed_prediction(A, B, c, z0) with N = {N}, n = {n}, m = {m}"
+        got = call_student(student_function, A.copy(), B.copy(), c.copy(), z0.copy(), what=what)
+        if not isinstance(got, (tuple, list)) or len(got) != 3:
+            raise ExerciseFailure(f"{what} must return (Phi, Gamma, w), got {type(got).__name__}")
+        stack = "one block of n rows per predicted state z_1 .. z_N"
+        Phi = as_array(got[0], (N * n, n), "Phi", hint=stack)
+        Gamma = as_array(got[1], (N * n, N * m), "Gamma", hint=f"{stack}, one block of m columns per input u_0 .. "
+                         "u_{N-1}")
+        w = as_array(got[2], (N * n,), "w", hint=stack)
+        trials = 4
+        Z0 = rng.normal(0.0, 2.0, (n, trials))
+        U = rng.normal(0.0, 1.0, (N, m, trials))
+        expected = _rollout(A, B, c, Z0, U)
+        predicted = Phi @ Z0 + Gamma @ U.reshape(N * m, trials) + w[:, None]
+        if _same(predicted, expected):
+            continue
+        true_Phi, true_Gamma, true_w = _true_blocks(A, B, c)
+        if not _same(Phi, true_Phi):
+            hint = _diagnose_phi(Phi, true_Phi, A, n)
+        elif not _same(Gamma, true_Gamma):
+            hint = _diagnose_gamma(Gamma, true_Gamma, A, B)
+        else:
+            hint = _diagnose_w(w, true_w, c)
+        worst = int(np.argmax(np.abs(predicted - expected).max(axis=1)))
+        raise ExerciseFailure(f"{what} (case {case}): for a random z0 and u, Phi z0 + Gamma u + w gives "
+                              f"{predicted[worst, 0]:.6g} in row {worst} (entry {worst % n} of z_{worst // n + 1}), "
+                              f"the rollout z_(i+1) = A_i z_i + B_i u_i + c_i gives {expected[worst, 0]:.6g}. "
+                              f"{_sentence(hint)}")
+    return CheckResult("check_condensed_prediction", cases, seed)

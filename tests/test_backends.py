@@ -12,6 +12,7 @@ import scipy.sparse as sp
 from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
 from mpcbook.controllers.backends import BACKENDS, CvxpyBackend, SparseOSQPBackend, make_backend
+from mpcbook.controllers.backends.condensed import MAX_CONDITION, input_block_condition
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
@@ -102,10 +103,6 @@ def test_sparse_osqp_backend_gives_the_readable_plan(changes):
 class Lockstep:
     """The readable backend, with every QP it solves also solved by the other backends and compared."""
 
-    #: The condensed Hessian's condition number beyond which DAQP may stall (its iteration limit) where the
-    #: sparse form solves: forward Euler is unstable below 10 m/s, so at low speed the prediction's powers of
-    #: A(p) grow (the blocked road's stop: 1.9e11 at about 2 m/s, where DAQP stalls; at most 1e6 elsewhere).
-    ILL_CONDITIONED = 1e10
 
     def __init__(self, readable, others):
         self.readable, self.others, self.name = readable, others, readable.name
@@ -117,10 +114,12 @@ class Lockstep:
         ref = self.readable.solve(qp)
         for other in self.others:
             res = other.solve(qp)
-            if res.status == "solver_error" and ref.status == "optimal" and hasattr(other, "qp"):
-                # a stall (never a wrong answer) on an ill-conditioned condensed QP: the policy's backup solves it
-                condition = np.linalg.cond(other.qp.fill(qp)[0])
-                assert condition > self.ILL_CONDITIONED, (other.name, res.info, condition)
+            if res.status == "solver_error" and str(res.info.get("solver_status")).startswith("ill-conditioned"):
+                # the condensed backend refuses a QP whose Hessian is too ill-conditioned (the policy's backup
+                # solves it); the 2-norm condition number, computed here, is within a factor n of its 1-norm one
+                block = other.qp.fill(qp)[0][:other.qp.nu, :other.qp.nu]
+                condition = np.linalg.cond(block)
+                assert condition > MAX_CONDITION / other.qp.nu, (other.name, res.info, condition)
                 self.stalled.append((other.name, condition))
                 continue
             assert res.status == ref.status, (other.name, res.status, ref.status)
@@ -202,10 +201,49 @@ def test_closed_loop_of_every_backend_equals_the_readable_one(solver):
     assert np.abs(other.states - ref.states).max() < 1e-6
 
 
+def test_the_condition_estimate_is_lapacks_one_norm_bound():
+    rng = np.random.default_rng(3)
+    for n in (4, 16, 40):
+        for scale in (1.0, 1e6, 1e12):
+            Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            H = Q @ np.diag(np.geomspace(1.0, scale, n)) @ Q.T
+            H = (H + H.T) / 2
+            exact = np.linalg.cond(H, 1)
+            estimate = input_block_condition(np.pad(H, (0, 3)), n)  # the slacks' (zero) block is left out
+            assert exact / 10 <= estimate <= exact * (1 + 1e-6), (n, scale, estimate, exact)
+    assert input_block_condition(np.zeros((4, 4)), 4) == np.inf  # not positive definite
+
+
+def test_an_ill_conditioned_condensed_qp_is_refused_not_answered_wrongly():
+    """paper-rt at N = 32: the schedule slows to 7 m/s late in the horizon, forward Euler's A(p) is unstable
+    there and the condensed Hessian reaches 1e14; DAQP then reported "solved" 7 m from the optimum. Every
+    QP of the first 8 samples is now either solved as Clarabel solves it or refused as ill-conditioned."""
+    sc = load_scenario("paper-rt")
+    problem = sc.control_problem(sc.mpc.with_(horizon=32))
+    ctrl = make_controller("lpvmpc", problem, solver="osqp-sparse")
+    daqp = make_backend("daqp", ctrl.algorithm.layout, problem.mpc.solver_tolerance)
+    referee = CvxpyBackend(ctrl.algorithm.layout, "clarabel")
+    z, u, outcomes = sc.initial_state.copy(), np.zeros(2), []
+    for k in range(8):
+        out = ctrl.step(k, z, u)
+        qp = ctrl.last_qp
+        mine, ref = daqp.solve(qp), referee.solve(qp)
+        assert ref.status == "optimal"
+        if mine.status == "optimal":
+            assert np.abs(qp.to_world(mine.states) - qp.to_world(ref.states)).max() < 1e-6, k
+            outcomes.append("solved")
+        else:
+            assert mine.status == "solver_error" and mine.info["solver_status"].startswith("ill-conditioned"), k
+            assert mine.info["condition"] > MAX_CONDITION
+            outcomes.append("refused")
+        z, u = out.predicted_states[1], out.u
+    assert "refused" in outcomes and "solved" in outcomes
+
+
 @pytest.mark.slow
 def test_a_stalled_condensed_qp_is_handed_to_the_backup_and_the_closed_loop_is_unchanged():
     """The blocked road brakes to about 2 m/s, where the condensed Hessian's condition number passes 1e11 and
-    DAQP stalls: the policy gives the same QP to Clarabel, recorded per step, and the loop is the readable one."""
+    DAQP is refused the QP: the policy gives it to Clarabel, recorded per step, and the loop is the readable one."""
     sc = load_scenario(str(Path(__file__).parent / "scenarios" / "blocked-road.toml"))
     problem = sc.control_problem()
     ref = run_closed_loop(problem, LPVMPC(problem), sc.initial_state, sc.steps)
@@ -213,7 +251,7 @@ def test_a_stalled_condensed_qp_is_handed_to_the_backup_and_the_closed_loop_is_u
     assert fast.summary["failures"] == 0 and set(fast.status) == {"optimal"}
     backed_up = [k for k, info in enumerate(fast.infos) if info.get("backup_solver")]
     assert backed_up and all(fast.infos[k]["backup_solver"] == "cvxpy-clarabel" for k in backed_up)
-    assert np.all(fast.states[backed_up, 2] < 4.0)  # only at low speed
+    assert np.all(fast.states[backed_up, 2] < 5.0)  # only at low speed (the run starts at 10 m/s)
     assert np.abs(fast.states - ref.states).max() < 1e-6
 
 

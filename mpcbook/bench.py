@@ -27,7 +27,10 @@ Beside the times each row carries the closed loop's figures (failures, clearance
 A horizon sweep ``N in {8, 16, 32, 64}`` runs the sparse and condensed LPVMPC and the NMPC on the
 first :data:`SWEEP_STEPS` samples of ``paper-obstacle`` (the overtaking included), and fits the
 growth of the median step time, ``t ~ N^e``, per path (``growth_exponent``).
-Absolute times are noisy on a shared machine; ratios of medians from one run are the
+A **long run** (:func:`long_run`: one lap of ``circuit-lap``, 3,250 steps, on the condensed LPVMPC,
+with the partial ``result.json`` kept as ``mpcbook simulate`` keeps it) compares the closed loop's wall
+time with the sum of its controller steps: what the loop itself costs (the plant, the incremental
+summary, the checkpoints). Absolute times are noisy on a shared machine; ratios of medians from one run are the
 figures to quote. Beside each whole step the table gives the solver's own median time
 (``solver_median_s``: OSQP's ``info.run_time``, which includes its ``update`` and the
 refactorisation it triggers; CVXPY's ``solve_time``; the CasADi call into IPOPT), so the
@@ -44,7 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PATHS", "REFERENCE", "run_bench", "bench_paths", "SWEEP_HORIZONS", "growth_exponent"]
+__all__ = ["PATHS", "REFERENCE", "run_bench", "bench_paths", "SWEEP_HORIZONS", "growth_exponent", "long_run",
+           "LONG_RUN"]
 
 REFERENCE = "nmpc-ipopt"
 #: Paths whose missing package only removes a row (the ``bench`` extra).
@@ -167,6 +171,46 @@ def bench_paths(paths: dict[str, Callable], scenarios: tuple[str, ...], repeat: 
     return results, missing
 
 
+#: The long run: scenario and path.
+LONG_RUN = ("circuit-lap", "lpvmpc-condensed-daqp")
+
+
+def long_run(steps: int | None = None, log=print) -> dict:
+    """One long closed loop (:data:`LONG_RUN`): its wall time against the sum of its controller steps.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``path``, ``steps``, ``wall_s`` (the closed loop, checkpoints included),
+        ``controller_s`` (the sum of ``solve_time_s``), ``ratio`` (``wall_s / controller_s``),
+        ``overhead_s``, ``loop_steps_per_s``, ``controller_steps_per_s``, ``checkpoints`` and the run's
+        ``failures`` and ``min_clearance_m``.
+    """
+    import tempfile
+
+    from .scenario import load_scenario
+    from .simulate import run_closed_loop
+
+    scenario, name = LONG_RUN
+    sc = load_scenario(scenario)
+    n = min(steps or sc.steps, sc.max_steps)
+    problem = sc.control_problem()
+    controller = PATHS[name](problem)
+    with tempfile.TemporaryDirectory() as tmp:
+        checkpoint = Path(tmp) / "result.json"
+        t0 = time.perf_counter()
+        res = run_closed_loop(problem, controller, sc.initial_state, n, scenario=scenario, checkpoint=checkpoint)
+        wall = time.perf_counter() - t0
+    ctrl = float(sum(res.solve_time_s))
+    out = {"scenario": scenario, "path": name, "steps": len(res.inputs), "wall_s": wall, "controller_s": ctrl,
+           "ratio": wall / ctrl, "overhead_s": wall - ctrl, "loop_steps_per_s": len(res.inputs) / wall,
+           "controller_steps_per_s": len(res.inputs) / ctrl, "checkpoints": res.checkpoints,
+           "failures": res.summary["failures"], "min_clearance_m": res.summary["min_clearance_m"]}
+    log(f"  long run {scenario} ({out['steps']} steps, {name}): closed loop {wall:.2f} s, controller steps "
+        f"{ctrl:.2f} s")
+    return out
+
+
 def growth_exponent(horizons: list[int], medians: list[float]) -> float:
     """``e`` of the least-squares fit ``log t = e log N + b`` (the step time's growth with the horizon)."""
     return float(np.polyfit(np.log(np.asarray(horizons, float)), np.log(np.asarray(medians, float)), 1)[0])
@@ -223,8 +267,10 @@ def run_bench(json_path: Path | None = None, repeat: int = 3, quick: bool = Fals
         missing.update(miss)
     exponents = {name: growth_exponent([int(n) for n in rows], [rows[n]["median_s"] for n in rows])
                  for name, rows in sweep.items() if len(rows) > 1}
+    log(f"long run: {LONG_RUN[0]} with {LONG_RUN[1]}")
+    long = long_run(200 if quick else None, log=log)
     doc = {"machine": machine_info(), "repeat": repeat, "reference": REFERENCE, "scenarios": results,
-           "horizon_sweep": sweep, "growth_exponent": exponents, "missing": missing,
+           "horizon_sweep": sweep, "growth_exponent": exponents, "missing": missing, "long_run": long,
            "wall_time_s": time.perf_counter() - t0}
     print(_table(results, missing))
     print(f"\nhorizon sweep on paper-obstacle, median ms per step / failed steps (first {SWEEP_STEPS} samples)")
@@ -235,6 +281,10 @@ def run_bench(json_path: Path | None = None, repeat: int = 3, quick: bool = Fals
                  else f"{'-':>14}" for n in Ns]
         growth = f"N^{exponents[name]:.2f}" if name in exponents else "-"
         print(f"  {name:<24}" + "".join(f"{c:>14}" for c in cells) + f"{growth:>10}")
+    print(f"\nlong run {long['scenario']}, {long['steps']} steps, {long['path']}: closed loop {long['wall_s']:.2f} s"
+          f" ({long['loop_steps_per_s']:.0f} steps/s), controller steps {long['controller_s']:.2f} s"
+          f" ({long['controller_steps_per_s']:.0f} steps/s): {long['ratio']:.2f}x, the loop's own cost"
+          f" {long['overhead_s']:.2f} s ({long['checkpoints']} checkpoints written)")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(doc, indent=1))

@@ -18,25 +18,41 @@ outside check can re-derive it:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .constraints import Obstacle, lateral_error
-from .model import plant_substeps, rk4_function
+from .model import integrator, plant_substeps
 from .params import VehicleParams
 
 __all__ = ["dense_path", "dense_times", "path_clearance", "road_violation", "polyline_violation",
-           "rms_position_error", "solve_time_stats", "steering_quality", "summarize"]
+           "rms_position_error", "solve_time_stats", "steering_quality", "summarize", "PathMetrics"]
 
 OK_STATUSES = ("optimal", "optimal_inaccurate")
 
 
-def _substeps(states: np.ndarray, n_inputs: int, ts: float, p: VehicleParams, points: int) -> list[int]:
-    """Sub-intervals of each sample of the dense path: a power of two, at least ``points``, at most 1024."""
+def _substeps(states: np.ndarray, n_inputs: int, ts: float, p: VehicleParams, points: int,
+              start: int = 0) -> list[int]:
+    """Sub-intervals of samples ``start..n_inputs-1`` of the dense path.
+
+    Each a power of two, at least ``points``, at most 1024.
+    """
     out = []
-    for k in range(n_inputs):
+    for k in range(start, n_inputs):
         n = max(points, plant_substeps(float(states[k, 2]), ts, p))
         out.append(min(1 << (n - 1).bit_length(), 1024))
     return out
+
+
+def _dense_rows(states: np.ndarray, inputs: np.ndarray, ts: float, p: VehicleParams, points: int,
+                start: int = 0) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per sample ``k >= start``: its dense points (the interval's end left out: it is ``states[k + 1]``) and times."""
+    rows, times = [], []
+    for k, n in enumerate(_substeps(states, len(inputs), ts, p, points, start), start):
+        rows.append(integrator(n, p, dense=True)(states[k], inputs[k], ts)[:-1])
+        times.append(k * ts + ts * np.arange(n) / n)
+    return rows, times
 
 
 def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
@@ -59,13 +75,8 @@ def dense_path(states: np.ndarray, inputs: np.ndarray, ts: float,
     numpy.ndarray, shape (M, 6)
         The dense path, samples included; its times are :func:`dense_times`.
     """
-    p = params or VehicleParams()
-    rows = []
-    for k, n in enumerate(_substeps(states, len(inputs), ts, p, points)):
-        seg = np.asarray(rk4_function(n, p, dense=True)(states[k], inputs[k], ts)).T
-        rows.append(seg[:-1])
-    rows.append(states[-1:])
-    return np.vstack(rows)
+    rows, _ = _dense_rows(states, inputs, ts, params or VehicleParams(), points)
+    return np.vstack([*rows, states[-1:]])
 
 
 def dense_times(states: np.ndarray, inputs: np.ndarray, ts: float,
@@ -82,7 +93,7 @@ def dense_times(states: np.ndarray, inputs: np.ndarray, ts: float,
 
 
 def _segment_distance(P: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Distance from point ``c`` to each segment ``P[j] -> P[j+1]``."""
+    """Distance from point ``c`` (or, row by row, from the points ``c``) to each segment ``P[j] -> P[j+1]``."""
     a, b = P[:-1], P[1:]
     d = b - a
     L2 = np.einsum("ij,ij->i", d, d)
@@ -92,7 +103,7 @@ def _segment_distance(P: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 
 def path_clearance(path_xy: np.ndarray, obstacles: tuple[Obstacle, ...] | list[Obstacle],
-                   times: np.ndarray | None = None) -> list[float]:
+                   times: np.ndarray | None = None, segments: np.ndarray | None = None) -> list[float]:
     """Smallest distance from each obstacle's centre to the path minus its radius, m.
 
     Parameters
@@ -103,6 +114,9 @@ def path_clearance(path_xy: np.ndarray, obstacles: tuple[Obstacle, ...] | list[O
     times : numpy.ndarray, shape (M,), optional
         Time of each position, s; required when an obstacle moves (its centre then moves
         linearly along each segment, and the distance is taken on the relative path).
+    segments : numpy.ndarray of bool, shape (M - 1,), optional
+        Which consecutive pairs are segments of the path (default: all); pieces of a path
+        given one after the other leave out the pairs that join two pieces.
     """
     out = []
     for o in obstacles:
@@ -111,7 +125,11 @@ def path_clearance(path_xy: np.ndarray, obstacles: tuple[Obstacle, ...] | list[O
             if times is None:
                 raise ValueError("path_clearance: a moving obstacle needs the time of each path point")
             P, c = path_xy - o.center_at(times), np.zeros(2)
-        d = np.hypot(*(P[0] - c)) if len(P) == 1 else _segment_distance(P, c).min()
+        if len(P) == 1:
+            d = np.hypot(*(P[0] - c))
+        else:
+            dist = _segment_distance(P, c)
+            d = (dist if segments is None else dist[segments]).min()
         out.append(float(d - o.radius))
     return out
 
@@ -138,6 +156,46 @@ def _signed_nearest(points: np.ndarray, a: np.ndarray, d: np.ndarray, L2: np.nda
     return np.sign(cross) * dist[rows, j]
 
 
+class _Polyline:
+    """Signed distances (positive to the left) from points to a polyline, through a k-d tree built once.
+
+    Exact: each point's nearest segment is searched among the ``K`` segments whose midpoints are
+    nearest; a point for which those ``K`` cannot contain it (the ``K``-th midpoint is farther than
+    the nearest midpoint plus half the longest segment) is checked against every segment. Each
+    point's distance is computed on its own, so points given in batches get the same values.
+    """
+
+    def __init__(self, road_xy: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        road_xy = np.asarray(road_xy, dtype=float)
+        self.a, b = road_xy[:-1], road_xy[1:]
+        self.d = b - self.a
+        self.L2 = np.einsum("ij,ij->i", self.d, self.d)
+        self.half = 0.5 * float(np.sqrt(self.L2.max()))
+        self.K = min(16, len(self.a))
+        self.tree = cKDTree(0.5 * (self.a + b))
+
+    def signed(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of each point to its nearest segment, m."""
+        a, d, L2, K = self.a, self.d, self.L2, self.K
+        dist_mid, idx = self.tree.query(points, k=K)
+        idx = idx.reshape(len(points), K)
+        dist_mid = dist_mid.reshape(len(points), K)
+        signed = _signed_nearest(points, a, d, L2, idx)
+        unsure = np.flatnonzero(dist_mid[:, -1] <= dist_mid[:, 0] + self.half) if K < len(a) else np.array([], int)
+        for chunk in np.array_split(unsure, max(1, len(unsure) // 500)):
+            if chunk.size:
+                every = np.broadcast_to(np.arange(len(a)), (chunk.size, len(a)))
+                signed[chunk] = _signed_nearest(points[chunk], a, d, L2, every)
+        return signed
+
+    def excess(self, points: np.ndarray, width_right: float, width_left: float) -> float:
+        """The largest distance by which a point leaves the band ``[-R_1, R_2]`` (negative: inside), m."""
+        signed = self.signed(np.asarray(points, dtype=float).reshape(-1, 2))
+        return max(float(np.max(signed - width_left)), float(np.max(-width_right - signed)))
+
+
 def polyline_violation(path_xy: np.ndarray, road_xy: np.ndarray, width_right: float,
                        width_left: float) -> float:
     """How far a path leaves the band around the reference polyline (signed distance), m.
@@ -147,24 +205,7 @@ def polyline_violation(path_xy: np.ndarray, road_xy: np.ndarray, width_right: fl
     midpoint is farther than the nearest midpoint plus half the longest segment) is checked
     against every segment.
     """
-    from scipy.spatial import cKDTree
-
-    a, b = road_xy[:-1], road_xy[1:]
-    d = b - a
-    L2 = np.einsum("ij,ij->i", d, d)
-    half = 0.5 * float(np.sqrt(L2.max()))
-    K = min(16, len(a))
-    dist_mid, idx = cKDTree(0.5 * (a + b)).query(path_xy, k=K)
-    idx = idx.reshape(len(path_xy), K)
-    dist_mid = dist_mid.reshape(len(path_xy), K)
-    signed = _signed_nearest(path_xy, a, d, L2, idx)
-    unsure = np.flatnonzero(dist_mid[:, -1] <= dist_mid[:, 0] + half) if K < len(a) else np.array([], int)
-    for chunk in np.array_split(unsure, max(1, len(unsure) // 500)):
-        if chunk.size:
-            every = np.broadcast_to(np.arange(len(a)), (chunk.size, len(a)))
-            signed[chunk] = _signed_nearest(path_xy[chunk], a, d, L2, every)
-    worst = max(float(np.max(signed - width_left)), float(np.max(-width_right - signed)))
-    return max(0.0, worst)
+    return max(0.0, _Polyline(road_xy).excess(path_xy, width_right, width_left))
 
 
 def rms_position_error(states: np.ndarray, reference: np.ndarray) -> float:
@@ -201,16 +242,103 @@ def steering_quality(inputs: np.ndarray, delta_max: float, a_bounds: tuple[float
     }
 
 
+class PathMetrics:
+    """The dense-path figures of a run that grows step by step, each sample's interval integrated once.
+
+    :func:`summarize` is this object fed a whole run at once; the closed loop
+    (:func:`mpcbook.simulate.run_closed_loop`) feeds it the new samples whenever it writes a
+    checkpoint, so a long run's summaries cost what its new samples cost, not what the whole run
+    does. Every figure is a minimum or maximum over the intervals (or over points), each computed on
+    its own, so fed in batches or at once the figures are the same to the last bit.
+
+    Parameters
+    ----------
+    ts : float
+        Sample time, s.
+    obstacles : sequence of Obstacle
+    road_xy : numpy.ndarray, shape (n, 2), optional
+        The reference polyline, for ``max_road_violation_path_m``.
+    width_right, width_left : float
+        ``R_1``, ``R_2``, m.
+    params : VehicleParams, optional
+        Table I when ``None``.
+    points : int
+        Sub-intervals per sample of the dense path (:func:`dense_path`).
+
+    Attributes
+    ----------
+    samples : int
+        Intervals integrated so far.
+    """
+
+    def __init__(self, ts: float, obstacles, road_xy: np.ndarray | None = None, width_right: float = 0.0,
+                 width_left: float = 0.0, params: VehicleParams | None = None, points: int = 32) -> None:
+        self.ts, self.obstacles = ts, list(obstacles)
+        self.width_right, self.width_left = width_right, width_left
+        self.params, self.points = params or VehicleParams(), points
+        self.polyline = None if road_xy is None else _Polyline(road_xy)
+        self.samples = 0
+        self._clearance = [math.inf] * len(self.obstacles)
+        self._excess = -math.inf
+
+    def extend(self, states: np.ndarray, inputs: np.ndarray) -> None:
+        """Integrate the intervals not seen yet: ``states`` (K + 1, 6) and ``inputs`` (K, 2) are the run so far."""
+        states = np.asarray(states, dtype=float)
+        inputs = np.asarray(inputs, dtype=float).reshape(-1, 2)
+        if len(inputs) <= self.samples:
+            return
+        rows, times = _dense_rows(states, inputs, self.ts, self.params, self.points, self.samples)
+        ends = states[self.samples + 1:len(inputs) + 1]
+        if self.obstacles:
+            # each interval's points and the next sample: the segments of the dense path it contributes
+            P = np.vstack([np.vstack([r, e[None]]) for r, e in zip(rows, ends, strict=True)])
+            T = np.concatenate([np.append(t, (k + 1) * self.ts) for k, t in enumerate(times, self.samples)])
+            inner = np.concatenate([np.append(np.ones(len(r), bool), False) for r in rows])[:-1]  # not end -> next
+            for j, clear in enumerate(path_clearance(P[:, :2], self.obstacles, T, segments=inner)):
+                self._clearance[j] = min(self._clearance[j], clear)
+        if self.polyline is not None:
+            # The distance to the polyline is 1-Lipschitz, and a point leaves the band by at most its
+            # distance minus the narrower width: an interval whose points all lie within r of a sample at
+            # distance d, with d + r below that width, cannot leave the band and is not searched.
+            # max(0, .) of what is searched is then the figure of all points, exactly.
+            starts = states[self.samples:len(inputs), :2]
+            d = np.abs(self.polyline.signed(starts))
+            reach = np.array([np.sqrt(np.max(np.sum((r[:, :2] - q) ** 2, axis=1))) for r, q in zip(rows, starts,
+                                                                                                    strict=True)])
+            near = d + reach >= min(self.width_right, self.width_left)
+            if np.any(near):
+                pts = np.vstack([r for r, keep in zip(rows, near, strict=True) if keep])[:, :2]
+                self._excess = max(self._excess, self.polyline.excess(pts, self.width_right, self.width_left))
+        self.samples = len(inputs)
+
+    def clearances(self, states: np.ndarray) -> list[float]:
+        """Clearance of each obstacle on the dense path so far, m (:func:`path_clearance`)."""
+        if self.samples == 0:
+            return path_clearance(np.asarray(states, float)[:1, :2], self.obstacles, np.zeros(1))
+        return list(self._clearance)
+
+    def road_violation_path(self, states: np.ndarray) -> float:
+        """``max_road_violation_path_m`` so far (:func:`polyline_violation` of the dense path, the last sample
+        included; intervals that provably stay inside the band are not searched), m."""
+        last = self.polyline.excess(np.asarray(states, float)[-1:, :2], self.width_right, self.width_left)
+        return max(0.0, self._excess, last)
+
+
 def summarize(states: np.ndarray, inputs: np.ndarray, reference: np.ndarray, statuses: list[str],
               solve_times: list[float], ts: float, obstacles, width_right: float, width_left: float,
               road_xy: np.ndarray | None = None, params: VehicleParams | None = None,
-              limits: dict | None = None) -> dict:
-    """The ``summary`` block of ``result.json`` (docs/file-formats.md), plus a few extra figures."""
+              limits: dict | None = None, path: PathMetrics | None = None) -> dict:
+    """The ``summary`` block of ``result.json`` (docs/file-formats.md), plus a few extra figures.
+
+    ``path`` carries the dense-path figures of the samples integrated before (the closed loop's
+    running :class:`PathMetrics`); without it they are computed here for the whole run.
+    """
     states = np.asarray(states, dtype=float)
     inputs = np.asarray(inputs, dtype=float).reshape(-1, 2)
-    path = dense_path(states, inputs, ts, params) if len(inputs) else states
-    times = dense_times(states, inputs, ts, params) if len(inputs) else np.zeros(len(states))
-    clearances = path_clearance(path[:, :2], list(obstacles), times)
+    if path is None:
+        path = PathMetrics(ts, obstacles, road_xy, width_right, width_left, params)
+    path.extend(states, inputs)
+    clearances = path.clearances(states)
     min_clear = min(clearances) if clearances else None
     summary = {
         "steps": int(len(inputs)),
@@ -224,8 +352,7 @@ def summarize(states: np.ndarray, inputs: np.ndarray, reference: np.ndarray, sta
         "status_counts": {s: int(sum(x == s for x in statuses)) for s in sorted(set(statuses))},
     }
     if road_xy is not None:
-        summary["max_road_violation_path_m"] = polyline_violation(path[:, :2], road_xy, width_right,
-                                                                  width_left)
+        summary["max_road_violation_path_m"] = path.road_violation_path(states)
     if limits is not None:
         summary["steering"] = steering_quality(inputs, **limits)
     return summary

@@ -35,6 +35,7 @@ __all__ = [
     "plant_step",
     "plant_substeps",
     "rk4_function",
+    "integrator",
     "simulate_inputs",
 ]
 
@@ -173,24 +174,65 @@ def plant_substeps(vx: float, ts: float, params: VehicleParams | None = None,
     return max(8, math.ceil(ts * lateral_stiffness(vx, params) / h_lambda))
 
 
+@lru_cache(maxsize=8)
+def _rk4_step_function(params: VehicleParams) -> ca.Function:
+    """One RK4 step ``(z, u, h) -> z(h)`` as a CasADi function."""
+    z, u, h = ca.SX.sym("z", 6), ca.SX.sym("u", 2), ca.SX.sym("h")
+    return ca.Function("rk4_step", [z, u, h], [rk4_step(z, u, h, params)])
+
+
 @lru_cache(maxsize=32)
 def rk4_function(n_sub: int, params: VehicleParams, dense: bool = False) -> ca.Function:
-    """A compiled CasADi function ``(z, u, ts) -> z(ts)`` taking ``n_sub`` RK4 steps of ``ts / n_sub``.
+    """A CasADi function ``(z, u, ts) -> z(ts)`` taking ``n_sub`` RK4 steps of ``ts / n_sub``.
 
     The one integrator of the package: the plant (:func:`plant_step`), the dense path of the
     metrics (``dense=True``: every intermediate state, shape (6, n_sub + 1)) and, through
-    :func:`rk4_step`, the NMPC's ``"zoh"`` prediction. The loop is unrolled once at
-    construction and evaluated in C afterwards.
+    :func:`rk4_step`, the NMPC's ``"zoh"`` prediction. When a C compiler is found it is machine code:
+    CasADi's ``mapaccum`` calls one RK4 step ``n_sub`` times, a loop compiled in under a second and
+    cached (:func:`mpcbook.controllers.kernel.compiled_function`). Otherwise the ``n_sub`` steps are
+    unrolled into one expression graph, which CasADi's virtual machine evaluates faster than a loop
+    of calls. Both give the same numbers to the last bit (tested).
     """
-    z = ca.SX.sym("z", 6)
-    u = ca.SX.sym("u", 2)
-    ts = ca.SX.sym("ts")
-    step = ca.Function("rk4", [z, u, ts], [rk4_step(z, u, ts / n_sub, params)])
-    states = [z]
-    for _ in range(n_sub):
-        states.append(step(states[-1], u, ts))
-    out = ca.horzcat(*states) if dense else states[-1]
-    return ca.Function(f"rk4_{n_sub}{'_dense' if dense else ''}", [z, u, ts], [out])
+    from .controllers.kernel import compiled_function, compiler
+
+    step = _rk4_step_function(params)
+    name = f"rk4_{n_sub}{'_dense' if dense else ''}"
+    if compiler() is None:
+        z, u, ts = ca.SX.sym("z", 6), ca.SX.sym("u", 2), ca.SX.sym("ts")
+        states = [z]
+        for _ in range(n_sub):
+            states.append(step(states[-1], u, ts / n_sub))
+        return ca.Function(name, [z, u, ts], [ca.horzcat(*states) if dense else states[-1]])
+    z, u, ts = ca.MX.sym("z", 6), ca.MX.sym("u", 2), ca.MX.sym("ts")
+    states = step.mapaccum("rk4_steps", n_sub)(z, ca.repmat(u, 1, n_sub), ca.repmat(ts / n_sub, 1, n_sub))
+    return compiled_function(f"mpcbook_{name}", [z, u, ts], [ca.horzcat(z, states) if dense else states[:, -1]])
+
+
+class _Buffered:
+    """A function ``(z, u, ts) -> array`` called through CasADi's buffer interface (no conversions per call)."""
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function  # keeps a compiled library loaded
+        self._buffer, self._trigger = function.buffer()
+        self.args = [np.zeros(6), np.zeros(2), np.zeros(1)]
+        for i, a in enumerate(self.args):
+            self._buffer.set_arg(i, memoryview(a))
+        self.out = np.zeros(function.numel_out(0))
+        self._buffer.set_res(0, memoryview(self.out))
+        self.columns = function.size2_out(0)
+
+    def __call__(self, z: np.ndarray, u: np.ndarray, ts: float) -> np.ndarray:
+        """The output, a copy: shape (6,) for the final state, (columns, 6) for every state (rows)."""
+        self.args[0][:], self.args[1][:], self.args[2][0] = z, u, ts
+        self._trigger()
+        return self.out.reshape(self.columns, 6).copy() if self.columns > 1 else self.out.copy()
+
+
+@lru_cache(maxsize=32)
+def integrator(n_sub: int, params: VehicleParams, dense: bool = False) -> _Buffered:
+    """:func:`rk4_function` as a fast callable: ``f(z, u, ts)`` returns ``z(ts)`` (6,), or with ``dense`` the
+    ``n_sub + 1`` states ``z(j ts / n_sub)`` as rows, shape (n_sub + 1, 6)."""
+    return _Buffered(rk4_function(n_sub, params, dense))
 
 
 def plant_step(z: np.ndarray, u: np.ndarray, ts: float,
@@ -226,9 +268,9 @@ def plant_step(z: np.ndarray, u: np.ndarray, ts: float,
     while n > 256:  # very low speed: split the sample rather than build huge functions
         n //= 2
         chunks *= 2
-    f = rk4_function(n, p)
+    f = integrator(n, p)
     for _ in range(chunks):
-        z = np.asarray(f(z, u, ts / chunks)).ravel()
+        z = f(z, u, ts / chunks)
     return z
 
 

@@ -39,6 +39,8 @@ __all__ = [
     "horizon_window",
     "paper_sine_road",
     "PAPER_SINE",
+    "circuit_road",
+    "CIRCUIT",
     "GENERATORS",
 ]
 
@@ -175,5 +177,125 @@ def paper_sine_road(amplitude: float = PAPER_SINE["amplitude"],
     return x, y
 
 
+# ---------------------------------------------------------------------------
+# A generated circuit: straights, bends of several radii, a chicane and a hairpin
+# ---------------------------------------------------------------------------
+
+#: The circuit's layout at ``scale = 1``, driven anticlockwise from the middle of the start straight:
+#: ``("straight", length_m)`` or ``("bend", angle_deg, radius_m)`` (positive angles turn left). The
+#: bends turn 360 degrees in all; the two straights marked ``None`` are solved so that the lap closes.
+CIRCUIT_LAYOUT: tuple[tuple, ...] = (
+    ("straight", 200.0), ("bend", 90.0, 30.0), ("straight", 120.0), ("bend", -40.0, 25.0), ("straight", 30.0),
+    ("bend", 40.0, 25.0), ("straight", 60.0), ("bend", 90.0, 60.0), ("straight", None), ("bend", 135.0, 15.0),
+    ("straight", 80.0), ("bend", -45.0, 40.0), ("straight", None), ("bend", 90.0, 35.0), ("straight", 60.0),
+)
+#: Parameters of the ``circuit`` road (:func:`circuit_road`): one lap of 2.0 km in about 3,250 samples of
+#: 0.05 s, at 6 m/s in the hairpin and 15 m/s on the straights.
+CIRCUIT = {
+    "scale": 1.455,  # multiplies every length and radius of CIRCUIT_LAYOUT
+    "v_max": 15.0,  # m/s, on the straights
+    "lateral_accel": 1.655,  # m/s^2, v = sqrt(a / kappa) in the bends: 6 m/s in the hairpin
+    "accel": 1.0,  # m/s^2, the speed profile's acceleration out of a bend
+    "decel": 2.5,  # m/s^2, its braking into one
+    "transition": 10.0,  # m, each change of curvature is a linear ramp this long (a clothoid)
+    "n_points": 3260,  # one lap and a horizon
+    "ts": 0.05,  # s
+}
+_CIRCUIT_DS = 0.05  # m, arc-length grid of the construction
+
+
+def _circuit_curvature(layout: tuple, scale: float, free: tuple[float, float], transition: float) -> np.ndarray:
+    """Curvature (1/m) on the arc-length grid of one lap, each step smoothed into a linear ramp."""
+    parts, unknown = [], iter(free)
+    for seg in layout:
+        if seg[0] == "straight":
+            length = next(unknown) if seg[1] is None else scale * seg[1]
+            parts.append(np.zeros(max(0, int(round(length / _CIRCUIT_DS)))))
+        else:
+            angle, radius = math.radians(seg[1]), scale * seg[2]
+            n = int(round(abs(angle) * radius / _CIRCUIT_DS))
+            parts.append(np.full(n, angle / (n * _CIRCUIT_DS)))
+    kappa = np.concatenate(parts)
+    m = max(1, int(round(transition / _CIRCUIT_DS)))
+    periodic = np.concatenate([kappa[-m:], kappa, kappa[:m]])
+    return np.convolve(periodic, np.ones(m) / m, mode="same")[m:-m]  # a box filter keeps each bend's angle
+
+
+def _circuit_xy(kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions of the grid points of a curvature profile from the origin, heading 0 (midpoint rule)."""
+    psi = np.concatenate([[0.0], np.cumsum(kappa) * _CIRCUIT_DS])
+    mid = psi[:-1] + 0.5 * kappa * _CIRCUIT_DS
+    x = np.concatenate([[0.0], np.cumsum(np.cos(mid)) * _CIRCUIT_DS])
+    y = np.concatenate([[0.0], np.cumsum(np.sin(mid)) * _CIRCUIT_DS])
+    return x, y
+
+
+def circuit_road(scale: float = CIRCUIT["scale"], v_max: float = CIRCUIT["v_max"],
+                 lateral_accel: float = CIRCUIT["lateral_accel"], accel: float = CIRCUIT["accel"],
+                 decel: float = CIRCUIT["decel"], transition: float = CIRCUIT["transition"],
+                 n_points: int = CIRCUIT["n_points"], ts: float = CIRCUIT["ts"]) -> tuple[np.ndarray, np.ndarray]:
+    """Reference points of a closed circuit (``generator = "circuit"``), laps repeated as ``n_points`` needs.
+
+    The layout :data:`CIRCUIT_LAYOUT` (scaled) gives the curvature as a function of arc length, each
+    change of curvature a linear ramp of ``transition`` m; heading and position are its integrals,
+    and the two free straights are solved (Newton) so that the lap ends where it starts; the rounding
+    of the segments to the grid leaves a gap of millimetres, spread linearly over the lap. The speed
+    profile is ``v = min(v_max, sqrt(lateral_accel / |kappa|))``, limited by ``accel`` out of and
+    ``decel`` into every bend (forward and backward passes, twice round the lap, so the profile is
+    periodic). Points are placed ``ts`` apart in time along it.
+
+    Parameters
+    ----------
+    scale : float
+        Multiplies every length and radius of the layout.
+    v_max : float
+        Speed on the straights, m/s.
+    lateral_accel : float
+        Lateral acceleration the speed profile allows in the bends, m/s^2.
+    accel, decel : float
+        Acceleration out of and braking into the bends, m/s^2.
+    transition : float
+        Length of each curvature ramp, m.
+    n_points : int
+        Number of points (one per sample); more than a lap's worth start the next lap.
+    ts : float
+        Sample time, s.
+
+    Returns
+    -------
+    x, y : numpy.ndarray, shape (n_points,)
+        Points along the circuit, m; the lap starts at the origin heading along X.
+    """
+    free = np.array([200.0 * scale, 200.0 * scale])
+
+    def gap(lengths: np.ndarray) -> np.ndarray:
+        x, y = _circuit_xy(_circuit_curvature(CIRCUIT_LAYOUT, scale, tuple(lengths), transition))
+        return np.array([x[-1], y[-1]])
+
+    for _ in range(4):  # the gap is linear in the free lengths up to the grid's rounding
+        r = gap(free)
+        J = np.column_stack([gap(free + e) - r for e in np.eye(2)])
+        free = free - np.linalg.solve(J, r)
+    kappa = _circuit_curvature(CIRCUIT_LAYOUT, scale, tuple(free), transition)
+    x, y = _circuit_xy(kappa)
+    s = np.arange(len(x)) * _CIRCUIT_DS
+    length = s[-1]
+    x, y = x - x[-1] * s / length, y - y[-1] * s / length  # close the lap exactly
+    v = np.minimum(v_max, np.sqrt(lateral_accel / np.maximum(np.abs(np.append(kappa, kappa[0])), 1e-12)))
+    for _ in range(2):  # periodic profile: forward (accelerating), then backward (braking) passes
+        for i in range(1, len(v)):
+            v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2.0 * accel * _CIRCUIT_DS))
+        v[0] = v[-1] = min(v[0], v[-1])
+        for i in range(len(v) - 2, -1, -1):
+            v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * decel * _CIRCUIT_DS))
+        v[0] = v[-1] = min(v[0], v[-1])
+    t = np.concatenate([[0.0], np.cumsum(_CIRCUIT_DS / (0.5 * (v[1:] + v[:-1])))])
+    lap_time = t[-1]
+    samples = np.arange(n_points) * ts
+    laps, within = np.divmod(samples, lap_time)
+    s_k = np.interp(within, t, s)
+    return np.interp(s_k, s, x), np.interp(s_k, s, y)
+
+
 #: Road generators usable as ``[road] generator = "..."`` in a scenario file.
-GENERATORS = {"paper-sine": paper_sine_road}
+GENERATORS = {"paper-sine": paper_sine_road, "circuit": circuit_road}

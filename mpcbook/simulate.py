@@ -39,13 +39,18 @@ from typing import Any
 import numpy as np
 
 from .controllers.base import Controller, ControlProblem, ControlStep, fallback_input
-from .metrics import summarize
+from .metrics import PathMetrics, summarize
 from .model import plant_step
 
 __all__ = ["SimulationResult", "ResultError", "run_closed_loop", "simulate", "load_result", "VX_PLANT_MIN"]
 
 #: Below this speed (m/s) the plant stops: the tyre slip of eq. (3) divides by ``vx``.
 VX_PLANT_MIN = 0.1
+#: Steps between two checkpoints of the partial ``result.json``, at least.
+CHECKPOINT_EVERY = 50
+#: A checkpoint waits this many times as long as the previous one took to write (its cost stays below 5%).
+CHECKPOINT_COST_RATIO = 19.0
+_clock = time.perf_counter  # the checkpoints' clock (a test replaces it)
 
 
 @dataclass
@@ -68,6 +73,9 @@ class SimulationResult:
         Per-step status (:data:`mpcbook.controllers.STATUSES`).
     plans : list of numpy.ndarray
         Predicted ``(X, Y)`` over the horizon at each step, shape (N + 1, 2) each.
+    checkpoints : int
+        How many times the closed loop wrote the (partial) ``result.json``, the last write included
+        (not itself in the file).
     """
 
     scenario: str
@@ -90,6 +98,7 @@ class SimulationResult:
     terminated: str | None = None
     summary: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    checkpoints: int = 0
 
     def to_dict(self) -> dict:
         """Plain-JSON dictionary in the layout of ``result.json`` (docs/file-formats.md)."""
@@ -97,19 +106,19 @@ class SimulationResult:
             "scenario": self.scenario, "controller": self.controller, "solver": self.solver,
             "ts": self.ts, "horizon": self.horizon, "obstacles": self.obstacles,
             "road": {"width_right": self.width_right, "width_left": self.width_left},
-            "time": self.time.tolist(), "states": self.states.tolist(),
-            "inputs": self.inputs.tolist(), "reference": self.reference.tolist(),
-            "solve_time_s": [float(t) for t in self.solve_time_s], "status": list(self.status),
-            "summary": self.summary, "interrupted": self.interrupted,
-            "settings": self.settings,
-            "plans": [np.asarray(p).tolist() for p in self.plans],
+            "time": _finite_list(self.time), "states": _finite_list(self.states),
+            "inputs": _finite_list(self.inputs), "reference": _finite_list(self.reference),
+            "solve_time_s": _finite_list(self.solve_time_s), "status": list(self.status),
+            "summary": _finite_json(self.summary), "interrupted": self.interrupted,
+            "settings": _finite_json(self.settings),
+            "plans": _finite_list(self.plans) if self.plans else [],
         }
         own = [i.get("solver_time_s") for i in self.infos]
         if any(t is not None for t in own):  # the solver's own share of each solve_time_s
-            out["solver_own_time_s"] = [None if t is None else float(t) for t in own]
+            out["solver_own_time_s"] = [None if t is None or not math.isfinite(t) else float(t) for t in own]
         if self.terminated:
             out["terminated"] = self.terminated
-        return _finite_json(out)
+        return _finite_json(out, arrays_done=True)
 
     def to_json(self, path: str | Path) -> Path:
         """Write ``result.json`` (creating folders); returns the path."""
@@ -220,16 +229,54 @@ def load_result(path: str | Path) -> SimulationResult:
     return SimulationResult.from_dict(data, str(path))
 
 
-def _finite_json(obj):
+def _finite_json(obj, arrays_done: bool = False):
     """Replace non-finite floats by ``None`` so the JSON never carries NaN (never silently:
-    ``simulate`` never produces them, and the summary would flag a run that did)."""
+    ``simulate`` never produces them, and the summary would flag a run that did). With
+    ``arrays_done`` the long lists (made by :func:`_finite_list`) are not walked again."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _finite_json(v) for k, v in obj.items()}
+        return {k: v if arrays_done and k in _ARRAY_KEYS else _finite_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_finite_json(v) for v in obj]
     return obj
+
+
+#: The keys of ``result.json`` that :func:`_finite_list` writes.
+_ARRAY_KEYS = frozenset({"time", "states", "inputs", "reference", "solve_time_s", "plans"})
+
+
+def _finite_list(values) -> list:
+    """An array (or a list of arrays) as nested lists, non-finite entries as ``None``."""
+    try:
+        a = np.asarray(values, dtype=float)
+    except ValueError:  # arrays of different shapes (a controller whose plans change length)
+        return [_finite_list(v) for v in values]
+    if np.all(np.isfinite(a)):
+        return a.tolist()
+    return _finite_json(a.tolist())
+
+
+class _Checkpoints:
+    """When to write the partial ``result.json``: every :data:`CHECKPOINT_EVERY` steps at most, and at a
+    bounded cost (the time since the last write at least :data:`CHECKPOINT_COST_RATIO` times what
+    that write took), so a long run spends at most a few per cent of its time writing checkpoints;
+    the summary of each is brought up to date incrementally (:class:`mpcbook.metrics.PathMetrics`)."""
+
+    def __init__(self, path: str | Path | None) -> None:
+        self.path = path
+        self.last_step = 0
+        self.ready_at = 0.0  # perf_counter time before which no checkpoint is written
+        self.writes = 0
+
+    def due(self, steps: int) -> bool:
+        return self.path is not None and steps - self.last_step >= CHECKPOINT_EVERY and _clock() >= self.ready_at
+
+    def write(self, result: SimulationResult, steps: int) -> None:
+        t0 = _clock()
+        result.to_json(self.path)
+        done = _clock()
+        self.last_step, self.ready_at, self.writes = steps, done + CHECKPOINT_COST_RATIO * (done - t0), self.writes + 1
 
 
 class _Progress:
@@ -281,7 +328,8 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
     plant : callable
         ``plant(z, u, ts, params) -> z_next``; the accurate plant by default.
     checkpoint : path, optional
-        Write the partial ``result.json`` there every 50 steps (and at the end).
+        Write the partial ``result.json`` there as the run goes (every :data:`CHECKPOINT_EVERY`
+        steps at most, at a bounded cost: :class:`_Checkpoints`) and at the end.
 
     Returns
     -------
@@ -294,10 +342,13 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
     states, inputs, statuses, times, plans, infos = [z.copy()], [], [], [], [], []
     interrupted, terminated = False, None
     bar = _Progress(steps, f"{scenario or 'run'} {controller.name}", progress)
+    saves = _Checkpoints(checkpoint)
+    path = PathMetrics(m.ts, problem.obstacles, problem.reference[:, :2], problem.width_right, problem.width_left,
+                       problem.vehicle)
 
     def build() -> SimulationResult:
         return _result(problem, controller, scenario, states, inputs, statuses, times, plans, infos,
-                       interrupted, terminated)
+                       interrupted, terminated, path)
 
     sigints: list[int] = []
 
@@ -344,8 +395,8 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
             z = z_next
             u_prev = u
             states.append(z.copy())
-            if checkpoint is not None and (k + 1) % 50 == 0:
-                build().to_json(checkpoint)
+            if saves.due(k + 1):
+                saves.write(build(), k + 1)
         interrupted = interrupted or bool(sigints)
     except KeyboardInterrupt:
         interrupted = True
@@ -363,6 +414,7 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
     result = build()
     if checkpoint is not None:
         result.to_json(checkpoint)
+        result.checkpoints = saves.writes + 1
     return result
 
 
@@ -389,7 +441,8 @@ def _plain_info(info: dict) -> dict:
 
 
 def _result(problem: ControlProblem, controller: Controller, scenario: str, states, inputs, statuses,
-            times, plans, infos, interrupted: bool, terminated: str | None) -> SimulationResult:
+            times, plans, infos, interrupted: bool, terminated: str | None,
+            path: PathMetrics | None = None) -> SimulationResult:
     m = problem.mpc
     n = min(len(inputs), len(states) - 1)  # an interrupt may fall between the two appends
     S = np.array(states[: n + 1])
@@ -400,7 +453,7 @@ def _result(problem: ControlProblem, controller: Controller, scenario: str, stat
                         problem.width_right, problem.width_left, road_xy=problem.reference[:, :2],
                         params=problem.vehicle,
                         limits={"delta_max": m.delta_max, "a_bounds": (m.a_min, m.a_max),
-                                "rate": (m.ddelta_max, m.da_max)})
+                                "rate": (m.ddelta_max, m.da_max)}, path=path)
     return SimulationResult(
         scenario=scenario, controller=controller.name, solver=getattr(controller, "solver", ""),
         ts=m.ts, horizon=m.horizon, obstacles=[o.to_dict() for o in problem.obstacles],

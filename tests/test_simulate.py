@@ -1,5 +1,6 @@
 """The closed loop and result.json (docs/file-formats.md), with simple test-double controllers."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -8,7 +9,7 @@ from scipy.integrate import solve_ivp
 
 from mpcbook.constraints import Obstacle, lateral_error
 from mpcbook.controllers.base import ControlProblem, ControlStep
-from mpcbook.metrics import dense_path, path_clearance, polyline_violation
+from mpcbook.metrics import dense_path, dense_times, path_clearance, polyline_violation, summarize
 from mpcbook.model import dynamics
 from mpcbook.params import MPCParams
 from mpcbook.reference import kinematic_reference
@@ -20,8 +21,9 @@ class PurePursuit:
 
     name, solver = "pursuit", "none"
 
-    def __init__(self, problem, fail_at=(), interrupt_at=None, brake=False):
-        self.p, self.fail_at, self.interrupt_at, self.brake = problem, set(fail_at), interrupt_at, brake
+    def __init__(self, problem, fail_at=(), interrupt_at=None, brake=False, bias=0.0):
+        self.p, self.fail_at, self.interrupt_at = problem, set(fail_at), interrupt_at
+        self.brake, self.bias = brake, bias
 
     def step(self, k, z, u_prev):
         if k == self.interrupt_at:
@@ -31,7 +33,7 @@ class PurePursuit:
         ref = self.p.window(k)
         target = ref[min(4, len(ref) - 1)]
         ang = np.arctan2(target[1] - z[1], target[0] - z[0]) - z[4]
-        delta = np.clip(1.5 * ang, -0.5, 0.5)
+        delta = np.clip(1.5 * ang + self.bias, -0.5, 0.5)
         a = -6.0 if self.brake else np.clip(1.0 * (ref[0, 2] - z[2]), -6, 2)
         N = self.p.mpc.horizon
         return ControlStep(u=np.array([delta, a]), status="optimal",
@@ -165,3 +167,92 @@ def test_polyline_violation_equals_brute_force_on_wiggly_roads():
         pts = road[rng.integers(0, 200, 1500)] + rng.normal(0, rng.uniform(0.5, 6), (1500, 2))
         wr, wl = rng.uniform(0.5, 3, 2)
         assert polyline_violation(pts, road, wr, wl) == pytest.approx(brute(pts, road, wr, wl), abs=1e-12)
+
+
+def _reference_figures(res, problem):
+    """The dense-path figures computed the pre-incremental way: one dense path of the whole run, every
+    segment of it against each obstacle, every point of it against the road."""
+    S, U = res.states, res.inputs
+    path = dense_path(S, U, problem.mpc.ts, problem.vehicle)
+    times = dense_times(S, U, problem.mpc.ts, problem.vehicle)
+    clear = path_clearance(path[:, :2], problem.obstacles, times)
+    road = polyline_violation(path[:, :2], problem.reference[:, :2], problem.width_right, problem.width_left)
+    return clear, road
+
+
+def test_incremental_summary_equals_the_whole_run_summary(tmp_path, monkeypatch):
+    """Checkpoints bring the summary up to date piece by piece; its figures are those of the whole run, bit for bit."""
+    import mpcbook.simulate as simulate_module
+
+    monkeypatch.setattr(simulate_module, "CHECKPOINT_EVERY", 7)
+    monkeypatch.setattr(simulate_module, "CHECKPOINT_COST_RATIO", 0.0)
+    obstacles = [Obstacle(30.0, 2.5, 0.8), Obstacle(45.0, -3.0, 0.6, vx=-2.0, vy=0.5)]
+    problem = dataclasses.replace(_problem(obstacles), width_right=0.1, width_left=0.15)
+    ckpt = tmp_path / "result.json"
+    res = run_closed_loop(problem, PurePursuit(problem, bias=0.2), np.array([0, 0, 10.0, 0, 0, 0]), 90,
+                          checkpoint=ckpt)
+    assert res.checkpoints > 10
+    clear, road = _reference_figures(res, problem)
+    s = res.summary
+    assert s["clearance_per_obstacle_m"] == clear and s["max_road_violation_path_m"] == road
+    assert road > 0.01  # (intervals not searched are those that provably stay inside; this run does leave)
+    whole = summarize(res.states, res.inputs, res.reference, res.status, res.solve_time_s, problem.mpc.ts,
+                      problem.obstacles, problem.width_right, problem.width_left, road_xy=problem.reference[:, :2],
+                      params=problem.vehicle, limits={"delta_max": problem.mpc.delta_max, "a_bounds": (-6.0, 2.0),
+                                                       "rate": (problem.mpc.ddelta_max, problem.mpc.da_max)})
+    assert {k: v for k, v in whole.items() if k != "solve_time_s"} == {k: v for k, v in s.items()
+                                                                       if k != "solve_time_s"}
+    assert json.loads(ckpt.read_text())["summary"]["clearance_per_obstacle_m"] == clear
+
+
+def test_checkpoints_cost_a_bounded_share_of_the_run(tmp_path, monkeypatch):
+    """With a clock under the test's control: a step takes 10 ms, a write 1 s; a write then waits 19 s."""
+    import mpcbook.simulate as simulate_module
+
+    clock = {"now": 0.0, "writes": 0}
+    monkeypatch.setattr(simulate_module, "_clock", lambda: clock["now"])
+    original = simulate_module.SimulationResult.to_json
+
+    def slow_write(self, path):
+        clock["now"] += 1.0
+        clock["writes"] += 1
+        return original(self, path)
+
+    monkeypatch.setattr(simulate_module.SimulationResult, "to_json", slow_write)
+
+    class Ticking(PurePursuit):
+        def step(self, k, z, u_prev):
+            clock["now"] += 0.01
+            return super().step(k, z, u_prev)
+
+    problem = _problem()
+    res = run_closed_loop(problem, Ticking(problem), np.array([0, 0, 10.0, 0, 0, 0]), 110,
+                          checkpoint=tmp_path / "r.json")
+    # 110 steps = 1.1 s of steps: the first checkpoint at step 50 (1 s), none after it, then the final write
+    assert clock["writes"] == res.checkpoints == 2
+    assert clock["writes"] - 1 <= 1 + (0.01 * 110) / (1.0 + simulate_module.CHECKPOINT_COST_RATIO) + 1
+    assert json.loads((tmp_path / "r.json").read_text())["summary"]["steps"] == 110
+
+
+def test_compiled_integrator_gives_the_numbers_of_the_unrolled_one(monkeypatch, tmp_path):
+    """The plant's RK4 as machine code (CasADi mapaccum, compiled) and as one unrolled expression graph: same bits."""
+    from mpcbook.controllers.kernel import compiler
+    from mpcbook.model import rk4_function
+    from mpcbook.params import VehicleParams
+
+    monkeypatch.setenv("MPCBOOK_COMPILE", "1")
+    monkeypatch.setenv("MPCBOOK_CACHE", str(tmp_path))
+    if compiler() is None:
+        pytest.skip("no C compiler on this machine (the compiled integrator is then not used)")
+    p = VehicleParams()
+    compiled = rk4_function.__wrapped__(16, p, dense=True)
+    monkeypatch.setenv("MPCBOOK_COMPILE", "0")
+    unrolled = rk4_function.__wrapped__(16, p, dense=True)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        z = np.array([rng.uniform(-50, 50), rng.uniform(-5, 5), rng.uniform(1, 30), rng.uniform(-1, 1),
+                      rng.uniform(-1, 1), rng.uniform(-0.5, 0.5)])
+        u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-6, 2)])
+        a, b = np.asarray(compiled(z, u, 0.05)), np.asarray(unrolled(z, u, 0.05))
+        assert a.shape == b.shape == (6, 17)
+        assert np.array_equal(a, b)

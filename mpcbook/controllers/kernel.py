@@ -33,7 +33,7 @@ import numpy as np
 
 from .qp import StageQP
 
-__all__ = ["Kernel", "StageKernel", "stage_fields", "compiler", "cache_dir"]
+__all__ = ["Kernel", "StageKernel", "stage_fields", "compiler", "cache_dir", "compiled_function"]
 
 #: Compiler flags for the generated code.
 CFLAGS = ("-O1", "-fPIC", "-shared")  # -O2 compiles 2.4x longer for the same speed (measured)
@@ -78,6 +78,19 @@ def _shared_library(function: ca.Function, key: str) -> Path | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return target
+
+
+def compiled_function(name: str, inputs: list, outputs: list) -> ca.Function:
+    """``casadi.Function(name, inputs, outputs)`` as machine code when a C compiler is found, else itself.
+
+    Compiled and cached like every kernel (under a hash of the function); the same numbers either way.
+    Used for functions CasADi calls many times itself (the plant's RK4 step under ``mapaccum``).
+    """
+    draft = ca.Function(name, inputs, outputs)
+    key = name + "_" + hashlib.sha256((draft.serialize() + ca.__version__).encode()).hexdigest()[:20]
+    function = ca.Function(key, inputs, outputs)
+    library = _shared_library(function, key)
+    return ca.external(key, str(library)) if library is not None else function
 
 
 class Kernel:

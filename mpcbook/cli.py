@@ -9,6 +9,7 @@ written first).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -176,7 +177,11 @@ def _print_summary(result, path: Path) -> None:
     s = result.summary
     t = s["solve_time_s"]
     clearance = "n/a (no obstacle)" if s["min_clearance_m"] is None else f"{s['min_clearance_m']:.3f} m"
-    lines = [
+    lines = []
+    if result.terminated:  # first: nothing below is the figure of a clean run
+        lines.append(f"TERMINATED at {result.terminated}; the figures below cover only the {s['steps']} steps"
+                     " before it")
+    lines += [
         f"{result.scenario} / {result.controller} ({result.solver}): {s['steps']} steps,"
         f" {s['failures']} failed, collision: {'YES' if s['collision'] else 'no'}",
         f"  min clearance {clearance}, max road violation {s['max_road_violation_m']:.4f} m,"
@@ -186,10 +191,22 @@ def _print_summary(result, path: Path) -> None:
     ]
     if result.interrupted:
         lines.append("  interrupted: the completed steps are saved")
-    if result.terminated:
-        lines.append(f"  terminated early: {result.terminated}")
     lines.append(f"  wrote {path}")
     print("\n".join(lines))
+    warning = validity_warning(s.get("model_validity"))
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+
+
+def validity_warning(validity: dict | None) -> str | None:
+    """One line saying how far a run went beyond the linear tyre (``summary.model_validity``), or ``None``."""
+    if not validity or validity["valid"]:
+        return None
+    slip = max(validity["max_abs_slip_front_rad"], validity["max_abs_slip_rear_rad"])
+    return (f"the run leaves the tyre model's range on {validity['steps_beyond']} steps: slip angle up to"
+            f" {math.degrees(slip):.1f} deg (linear to {math.degrees(validity['slip_limit_rad']):.1f} deg),"
+            f" lateral acceleration up to {validity['max_lateral_accel_mps2']:.1f} m/s^2 (friction limit"
+            f" {validity['friction_limit_mps2']:.1f} m/s^2); eq. (3)'s linear tyre is not a real car there")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

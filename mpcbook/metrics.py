@@ -23,13 +23,16 @@ import math
 import numpy as np
 
 from .constraints import Obstacle, lateral_error
-from .model import integrator, plant_substeps
+from .model import integrator, plant_substeps, slip_angles, tyre_forces
 from .params import VehicleParams
 
 __all__ = ["dense_path", "dense_times", "path_clearance", "road_violation", "polyline_violation",
-           "rms_position_error", "solve_time_stats", "steering_quality", "summarize", "PathMetrics"]
+           "rms_position_error", "solve_time_stats", "steering_quality", "summarize", "PathMetrics",
+           "tyre_usage", "model_validity", "GRAVITY"]
 
 OK_STATUSES = ("optimal", "optimal_inaccurate")
+#: Standard gravity, m/s^2 (the friction limit ``mu g``).
+GRAVITY = 9.80665
 
 
 def _substeps(states: np.ndarray, n_inputs: int, ts: float, p: VehicleParams, points: int,
@@ -324,6 +327,64 @@ class PathMetrics:
         return max(0.0, self._excess, last)
 
 
+def tyre_usage(states: np.ndarray, inputs: np.ndarray,
+               params: VehicleParams | None = None) -> dict[str, np.ndarray]:
+    """Per step: the slip angles and the lateral acceleration of eq. (3) at the sample, under the step's input.
+
+    Parameters
+    ----------
+    states : numpy.ndarray, shape (K + 1, 6)
+        Sampled plant states (the last one has no input and is left out).
+    inputs : numpy.ndarray, shape (K, 2)
+        Applied inputs ``[delta, a]``, rad and m/s^2.
+    params : VehicleParams, optional
+        Table I when ``None``.
+
+    Returns
+    -------
+    dict
+        ``slip_front_rad``, ``slip_rear_rad`` (:func:`mpcbook.model.slip_angles`) and
+        ``lateral_accel_mps2``, the body-frame lateral acceleration ``vy_dot + omega vx =
+        2 (F_yf cos(delta) + F_yr) / m`` (eq. 3d), m/s^2; arrays of shape (K,).
+    """
+    p = params or VehicleParams()
+    inputs = np.asarray(inputs, dtype=float).reshape(-1, 2)
+    z = np.asarray(states, dtype=float)[: len(inputs)].T
+    u = inputs.T
+    alpha_f, alpha_r = slip_angles(z, u, p)
+    F_yf, F_yr = tyre_forces(z, u, p)
+    return {"slip_front_rad": np.asarray(alpha_f, float), "slip_rear_rad": np.asarray(alpha_r, float),
+            "lateral_accel_mps2": np.asarray(2.0 / p.m * (F_yf * np.cos(u[0]) + F_yr), float)}
+
+
+def model_validity(states: np.ndarray, inputs: np.ndarray, params: VehicleParams | None = None) -> dict:
+    """Whether a run stays where the linear tyre of eq. (3) is a fair model (``summary.model_validity``).
+
+    A step is *beyond* the model when a slip angle exceeds the tyre's linear range
+    (``VehicleParams.slip_linear``) or the lateral acceleration exceeds the friction limit ``mu g``
+    (``VehicleParams.mu``); the run is ``valid`` when no step is. Figures of :func:`tyre_usage`.
+
+    Returns
+    -------
+    dict
+        ``valid`` (bool), ``max_abs_slip_front_rad``, ``max_abs_slip_rear_rad`` (rad),
+        ``max_lateral_accel_mps2`` (m/s^2, absolute), ``slip_limit_rad`` and ``friction_limit_mps2``
+        (the limits used) and ``steps_beyond`` (int).
+    """
+    p = params or VehicleParams()
+    use = tyre_usage(states, inputs, p)
+    af, ar, ay = (np.abs(use[k]) for k in ("slip_front_rad", "slip_rear_rad", "lateral_accel_mps2"))
+    limit = p.mu * GRAVITY
+    beyond = (af > p.slip_linear) | (ar > p.slip_linear) | (ay > limit)
+
+    def peak(v: np.ndarray) -> float:
+        return float(v.max()) if v.size else 0.0
+
+    return {"valid": not bool(beyond.any()), "max_abs_slip_front_rad": peak(af), "max_abs_slip_rear_rad": peak(ar),
+            "max_lateral_accel_mps2": peak(ay), "slip_limit_rad": float(p.slip_linear),
+            "friction_limit_mps2": float(limit), "steps_beyond": int(beyond.sum())}
+
+
 def summarize(states: np.ndarray, inputs: np.ndarray, reference: np.ndarray, statuses: list[str],
               solve_times: list[float], ts: float, obstacles, width_right: float, width_left: float,
               road_xy: np.ndarray | None = None, params: VehicleParams | None = None,
@@ -355,4 +416,5 @@ def summarize(states: np.ndarray, inputs: np.ndarray, reference: np.ndarray, sta
         summary["max_road_violation_path_m"] = path.road_violation_path(states)
     if limits is not None:
         summary["steering"] = steering_quality(inputs, **limits)
+    summary["model_validity"] = model_validity(states, inputs, params)
     return summary

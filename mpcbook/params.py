@@ -44,6 +44,14 @@ class VehicleParams:
         Yaw moment of inertia, kg m^2 (Table I: 2937 kg m^2).
     m : float
         Vehicle mass, kg (Table I: 1919 kg).
+    mu : float
+        Tyre-road friction coefficient (not in the paper; dry asphalt about 1): the lateral
+        acceleration a tyre can give is at most ``mu g``. Only the model-validity report uses it
+        (:func:`mpcbook.metrics.model_validity`); the linear tyre of eq. (3) has no such limit.
+    slip_linear : float
+        Largest slip angle at which the linear tyre of eq. (3) is a fair model, rad (not in the
+        paper; 0.1 rad, about 6 degrees: real tyres leave their linear range at a few degrees and
+        peak soon after). Used by the model-validity report only.
     """
 
     C_af: float = 156_000.0  # N/rad, Table I
@@ -52,6 +60,8 @@ class VehicleParams:
     l_r: float = 1.4  # m, Table I
     I_z: float = 2937.0  # kg m^2, Table I
     m: float = 1919.0  # kg, Table I
+    mu: float = 1.0  # friction coefficient (not in the paper)
+    slip_linear: float = 0.1  # rad, the linear tyre's range (not in the paper)
 
     # Shorthands of eq. (12) (the LPV matrices): beta_f = 2 C_af / m, ...
     @property

@@ -41,8 +41,10 @@ import numpy as np
 from .controllers.base import Controller, ControlProblem, ControlStep, fallback_input
 from .metrics import PathMetrics, summarize
 from .model import plant_step
+from .params import MPCParams
 
-__all__ = ["SimulationResult", "ResultError", "run_closed_loop", "simulate", "load_result", "VX_PLANT_MIN"]
+__all__ = ["SimulationResult", "ResultError", "run_closed_loop", "simulate", "load_result", "VX_PLANT_MIN",
+           "divergence"]
 
 #: Below this speed (m/s) the plant stops: the tyre slip of eq. (3) divides by ``vx``.
 VX_PLANT_MIN = 0.1
@@ -279,6 +281,40 @@ class _Checkpoints:
         self.last_step, self.ready_at, self.writes = steps, done + CHECKPOINT_COST_RATIO * (done - t0), self.writes + 1
 
 
+def divergence(z: np.ndarray, z_next: np.ndarray, mpc: MPCParams) -> str | None:
+    """Why the plant's state ``z_next``, one sample after ``z``, is outside its physical range; ``None`` if it is not.
+
+    The run ends there (``SimulationResult.terminated``, ``"step k: <reason>"``): a state that is not
+    finite, a speed ``vx`` above ``mpc.vx_max`` or below :data:`VX_PLANT_MIN` (eq. (3) divides by
+    ``vx``), or a yaw rate ``|omega|`` above ``mpc.omega_max``. The reason gives the last valid
+    state's figure beside the diverged one (a state that explodes within one sample is the
+    integration leaving the model, not the car).
+
+    Parameters
+    ----------
+    z, z_next : numpy.ndarray, shape (6,)
+        The state at the sample and one sample later (m, m, m/s, m/s, rad, rad/s).
+    mpc : MPCParams
+        Gives ``vx_max`` (m/s) and ``omega_max`` (rad/s), the bounds of Table II.
+    """
+    if not np.all(np.isfinite(z_next)):
+        return f"plant diverged: the state is no longer finite (vx was {_num(z[2])} m/s)"
+    if z_next[2] < VX_PLANT_MIN:
+        return (f"plant speed vx fell from {_num(z[2])} to {_num(z_next[2])} m/s (< {VX_PLANT_MIN}) in one sample;"
+                " eq. (3) is singular at vx = 0, the run stops here")
+    if z_next[2] > mpc.vx_max:
+        return f"plant diverged: vx rose from {_num(z[2])} to {_num(z_next[2])} m/s (> vx_max = {_num(mpc.vx_max)})"
+    if abs(z_next[5]) > mpc.omega_max:
+        return (f"plant diverged: |omega| rose from {_num(abs(z[5]))} to {_num(abs(z_next[5]))} rad/s"
+                f" (> omega_max = {_num(mpc.omega_max)})")
+    return None
+
+
+def _num(value: float) -> str:
+    """A plain number for a message (3 significant digits)."""
+    return f"{float(value):.3g}"
+
+
 class _Progress:
     def __init__(self, total: int, label: str, enabled: bool) -> None:
         self.total, self.label, self.enabled = total, label, enabled
@@ -388,9 +424,9 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
             plans.append(np.asarray(out.predicted_states)[:, :2].copy())
             infos.append(_plain_info(out.info))
             bar.update(k, status)
-            if not np.all(np.isfinite(z_next)) or z_next[2] < VX_PLANT_MIN:
-                terminated = (f"step {k}: plant speed vx fell to {z_next[2]:.3g} m/s (< {VX_PLANT_MIN});"
-                              " eq. (3) is singular at vx = 0, the run stops here")
+            reason = divergence(z, z_next, m)
+            if reason is not None:
+                terminated = f"step {k}: {reason}"
                 break
             z = z_next
             u_prev = u
@@ -454,6 +490,10 @@ def _result(problem: ControlProblem, controller: Controller, scenario: str, stat
                         params=problem.vehicle,
                         limits={"delta_max": m.delta_max, "a_bounds": (m.a_min, m.a_max),
                                 "rate": (m.ddelta_max, m.da_max)}, path=path)
+    if terminated:
+        # said first: the figures below cover only the steps before the plant left its range
+        step = int(terminated.split(":", 1)[0].removeprefix("step "))
+        summary = {"terminated": {"step": step, "reason": terminated.split(": ", 1)[1]}, **summary}
     return SimulationResult(
         scenario=scenario, controller=controller.name, solver=getattr(controller, "solver", ""),
         ts=m.ts, horizon=m.horizon, obstacles=[o.to_dict() for o in problem.obstacles],

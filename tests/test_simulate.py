@@ -21,9 +21,9 @@ class PurePursuit:
 
     name, solver = "pursuit", "none"
 
-    def __init__(self, problem, fail_at=(), interrupt_at=None, brake=False, bias=0.0):
+    def __init__(self, problem, fail_at=(), interrupt_at=None, brake=False, bias=0.0, accel=None):
         self.p, self.fail_at, self.interrupt_at = problem, set(fail_at), interrupt_at
-        self.brake, self.bias = brake, bias
+        self.brake, self.bias, self.accel = brake, bias, accel
 
     def step(self, k, z, u_prev):
         if k == self.interrupt_at:
@@ -34,7 +34,7 @@ class PurePursuit:
         target = ref[min(4, len(ref) - 1)]
         ang = np.arctan2(target[1] - z[1], target[0] - z[0]) - z[4]
         delta = np.clip(1.5 * ang + self.bias, -0.5, 0.5)
-        a = -6.0 if self.brake else np.clip(1.0 * (ref[0, 2] - z[2]), -6, 2)
+        a = -6.0 if self.brake else np.clip(1.0 * (ref[0, 2] - z[2]), -6, 2) if self.accel is None else self.accel
         N = self.p.mpc.horizon
         return ControlStep(u=np.array([delta, a]), status="optimal",
                            predicted_states=np.tile(z, (N + 1, 1)), predicted_inputs=np.zeros((N, 2)))
@@ -256,3 +256,34 @@ def test_compiled_integrator_gives_the_numbers_of_the_unrolled_one(monkeypatch, 
         a, b = np.asarray(compiled(z, u, 0.05)), np.asarray(unrolled(z, u, 0.05))
         assert a.shape == b.shape == (6, 17)
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("case, words", [
+    ("nan", "no longer finite"), ("fast", "vx rose from"), ("yaw", "|omega| rose from")])
+def test_divergence_ends_the_run_naming_reason_and_step(tmp_path, case, words):
+    """A plant state beyond its range ends the run at that step; the summary says so first; result.json is written."""
+    problem = _problem()
+    mpc = {"nan": MPCParams(), "fast": MPCParams(vx_max=11.0), "yaw": MPCParams(omega_max=0.08)}[case]
+    problem = dataclasses.replace(problem, mpc=mpc)
+    from mpcbook.model import plant_step
+
+    def plant(z, u, ts, params):
+        z_next = plant_step(z, u, ts, params)
+        if case == "nan" and z[0] > 20.0:
+            z_next[3] = np.nan
+        return z_next
+
+    ckpt = tmp_path / "result.json"
+    controller = PurePursuit(problem, accel=1.0 if case == "fast" else None)
+    z0 = np.array([0, 0, 10.0, 0, np.arctan(2.0 / 15.0), 0])  # along the road: no yaw transient at the start
+    res = run_closed_loop(problem, controller, z0, 115, plant=plant, checkpoint=ckpt)
+    k = res.summary["steps"]
+    assert 0 < k < 115 and res.terminated.startswith(f"step {k}: ") and words in res.terminated
+    assert next(iter(res.summary)) == "terminated"
+    assert res.summary["terminated"] == {"step": k, "reason": res.terminated.split(": ", 1)[1]}
+    # the states kept are the valid ones: every sample before step k is inside the range, the step k ends outside
+    S = res.states
+    assert len(S) == k + 1 and np.all(np.isfinite(S))
+    assert np.all(S[:, 2] <= mpc.vx_max) and np.all(np.abs(S[:, 5]) <= mpc.omega_max)
+    d = json.loads(ckpt.read_text())
+    assert d["terminated"] == res.terminated and d["summary"]["terminated"]["step"] == k

@@ -15,6 +15,7 @@ from mpcbook.controllers.backends import BACKENDS, CvxpyBackend, SparseOSQPBacke
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
+from mpcbook.controllers.qp import QPSolution
 from mpcbook.params import MPCParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
@@ -62,9 +63,13 @@ OPTION_SETS = [
     {"trust_region": 0.05},  # soft trust region with its slack
     {"trust_region": 0.2, "trust_region_mode": "hard"},
 ]
+#: The slip-angle rows (binding in the swerve). OSQP's ADMM does not reach 1e-6 on them (measured on
+#: paper-obstacle: "solved inaccurate", or the iteration cap at eps = 1e-8), so the sparse backend's rows
+#: are proved by Clarabel solving its matrices, and the lockstep below takes the exact solvers.
+SLIP = {"slip_limit": 0.025, "horizon": 16}
 
 
-@pytest.mark.parametrize("changes", OPTION_SETS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+@pytest.mark.parametrize("changes", [*OPTION_SETS, SLIP], ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
 def test_sparse_qp_solved_by_clarabel_equals_the_readable_qp(changes):
     """The hand-assembled sparse QP, solved by Clarabel's own API, is the readable QP: same plan to 1e-6."""
     sparse, checked, seen_active = None, 0, False
@@ -134,6 +139,40 @@ def test_every_backend_equals_the_readable_problem_on_every_step(name):
     assert lockstep.solved >= sc.steps
     for other, gap in lockstep.worst.items():
         assert gap < 1e-6, (other, gap)
+
+
+class SparseByClarabel:
+    """The sparse backend's matrices (:class:`SparseQP`) solved by Clarabel, as a backend."""
+
+    name = "osqp-sparse matrices, Clarabel"
+
+    def __init__(self, layout):
+        self.sparse = SparseQP(layout)
+
+    def solve(self, qp):
+        x, _ = solve_with_clarabel(*self.sparse.matrices(qp))
+        z, u, _ = self.sparse.split(x)
+        return QPSolution("optimal", z, u, {})
+
+
+@pytest.mark.slow
+def test_every_backend_equals_the_readable_problem_with_the_slip_bound():
+    """The slip rows (qp.py) in every backend, on every QP of the closed loop on paper-obstacle, rows binding:
+    the readable problem by Clarabel, the condensed DAQP and the sparse backend's matrices (by Clarabel, SLIP)."""
+    sc = load_scenario("paper-obstacle")
+    problem = sc.control_problem(sc.mpc.with_(**SLIP))
+    ctrl = make_controller("lpvmpc", problem, solver="clarabel")
+    layout = ctrl.algorithm.layout
+    assert layout.has_slip_limit
+    others = [make_backend("daqp", layout, problem.mpc.solver_tolerance), SparseByClarabel(layout)]
+    ctrl.policy.backend = lockstep = Lockstep(ctrl.backend, others)
+    res = run_closed_loop(problem, ctrl, sc.initial_state, sc.steps, scenario=sc.name)
+    assert res.summary["failures"] == 0 and lockstep.solved >= sc.steps
+    for other, gap in lockstep.worst.items():
+        assert gap < 1e-6, (other, gap)
+    # the bound binds: the plant's front slip peaks at L (the rows hold with the scheduled vx, the plant's differs)
+    L, validity = SLIP["slip_limit"], res.summary["model_validity"]
+    assert 0.9 * L < validity["max_abs_slip_front_rad"] < 1.2 * L and validity["valid"]
 
 
 @pytest.mark.slow

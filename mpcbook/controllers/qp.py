@@ -17,6 +17,19 @@ At sample ``k`` the LPVMPC solves, with ``i = 0..N-1`` the stages and the predic
     & |(v_x, v_y, \psi)_i - \bar z_i| \le r + t,\ i = 1..N-1,\quad |\delta_i - \bar\delta_i| \le r_\delta + t
       && \text{(trust region, optional)}
 
+With ``slip_limit = L > 0`` (not in the paper) Problem 2 also bounds the slip angles of Sec. II-A
+along the plan, written with the scheduled speed ``\bar v_i`` in place of ``vx`` (so they are linear
+and Problem 2 stays a QP):
+
+.. math::
+
+    |\delta_i - (v_{y,i} + l_f \omega_i) / \bar v_i| \le L,\ i = 0..N-1,\qquad
+    |(l_r \omega_i - v_{y,i}) / \bar v_i| \le L,\ i = 1..N \qquad \text{(slip bound, optional)}
+
+with ``\bar v_i`` the scheduled speed of predicted state ``i`` (:func:`slip_speeds`): front slip at
+every stage (the applied input's included), rear slip at every predicted state (at ``z_0`` it is
+the measurement's). The NMPC imposes the same rows with the plan's own ``vx``.
+
 ``psi_ref_h`` is ``psi_ref`` with ``heading_bound = "relative"`` and 0 with ``"absolute"``; the
 slack ``s`` exists in ``soft`` mode only (``hard`` is the paper as written), ``t`` with a soft
 trust region only. Inactive obstacle rows read ``0 X + 0 Y >= -1`` so the structure never
@@ -52,7 +65,7 @@ import numpy as np
 
 from .base import ControlProblem
 
-__all__ = ["QPLayout", "StageQP", "QPSolution", "TRUST_STATES"]
+__all__ = ["QPLayout", "StageQP", "QPSolution", "TRUST_STATES", "slip_speeds"]
 
 #: State columns of the trust region: vx, vy, psi.
 TRUST_STATES = (2, 3, 4)
@@ -92,6 +105,10 @@ class QPLayout:
         Trust region with a penalised slack ``t >= 0``.
     trust_weight : float
         ``rho_tr``.
+    slip_limit : float
+        ``L`` of the slip bound, rad; 0 means no slip rows.
+    l_f, l_r : float
+        The axle distances of the slip angles, m (Table I).
     """
 
     horizon: int
@@ -112,6 +129,9 @@ class QPLayout:
     trust_speed: float
     trust_soft: bool
     trust_weight: float
+    slip_limit: float = 0.0
+    l_f: float = 1.04
+    l_r: float = 1.4
 
     @classmethod
     def from_problem(cls, problem: ControlProblem) -> QPLayout:
@@ -129,12 +149,18 @@ class QPLayout:
             box_finite=tuple(bool(math.isfinite(b)) for b in problem.position_bounds),
             input_lower=mpc.input_lower, input_upper=mpc.input_upper, input_rate=mpc.input_rate,
             trust_region=mpc.trust_region, trust_speed=mpc.trust_region_speed,
-            trust_soft=mpc.trust_region_mode == "soft", trust_weight=mpc.trust_region_weight)
+            trust_soft=mpc.trust_region_mode == "soft", trust_weight=mpc.trust_region_weight,
+            slip_limit=mpc.slip_limit, l_f=problem.vehicle.l_f, l_r=problem.vehicle.l_r)
 
     @property
     def has_trust_region(self) -> bool:
         """Whether Problem 2 carries the scheduling trust region."""
         return self.trust_region > 0.0
+
+    @property
+    def has_slip_limit(self) -> bool:
+        """Whether Problem 2 carries the slip-angle rows."""
+        return self.slip_limit > 0.0
 
     @property
     def trust_radius(self) -> np.ndarray:
@@ -269,3 +295,12 @@ class QPSolution:
     states: np.ndarray | None
     inputs: np.ndarray | None
     info: dict = field(default_factory=dict)
+
+
+def slip_speeds(trust_states, vx_min: float, fmax=np.maximum):
+    """``\bar v_i``, ``i = 0..N``: the scheduled speed of each predicted state (the first column of
+    :attr:`StageQP.trust_states`, the schedule's ``vx`` then the plan's last), at least ``vx_min``, m/s.
+
+    ``fmax`` is ``numpy.maximum`` or ``casadi.fmax`` (the condensed backend's symbols).
+    """
+    return fmax(trust_states[:, 0], vx_min)

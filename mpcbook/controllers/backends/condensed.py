@@ -21,7 +21,7 @@ with ``H = 2 (\Gamma^\top W \Gamma + R) \oplus 2\rho_2 I \oplus 0``, ``f = 2 \Ga
 \oplus \rho_1 \oplus \rho_{tr}``, the input box and ``s, t >= 0`` as simple bounds, and the rows of
 ``G``: the state box of (14d) (``\Gamma`` rows of ``vx, vy, psi, omega``, and of ``X, Y`` where the
 position box is finite), the road rows of eq. (6), the obstacle rows of eq. (8) with their
-slack, the rate limits of Sec. IV and the trust region. Every block is built with a few
+slack, the rate limits of Sec. IV, the trust region and the slip bound. Every block is built with a few
 vectorised NumPy operations per sample; the row layout is fixed, so DAQP's workspace
 (``daqp.Model``) is set up once and updated in place.
 
@@ -48,7 +48,7 @@ import casadi as ca
 import numpy as np
 
 from ..kernel import Kernel, _sx_view, field_layout, stage_fields
-from ..qp import TRUST_STATES, QPLayout, QPSolution, StageQP
+from ..qp import TRUST_STATES, QPLayout, QPSolution, StageQP, slip_speeds
 
 __all__ = ["CondensedQP", "CondensedDAQPBackend", "daqp_status"]
 
@@ -104,11 +104,12 @@ class CondensedQP:
         self._last: dict | None = None
 
     def _rows_count(self) -> int:
-        """Rows of ``G``: state box, finite position box, road, obstacles, rates, trust region."""
+        """Rows of ``G``: state box, finite position box, road, obstacles, rates, trust region, slip bound."""
         L, N = self.layout, self.N
         axes = sum(1 for lo, hi in ((0, 1), (2, 3)) if L.box_finite[lo] or L.box_finite[hi])
         n_tr = (3 * (N - 1) + N) * (2 if L.trust_soft else 1) if L.has_trust_region else 0
-        return 4 * N + axes * N + N + L.n_obs * N + self.nu + n_tr
+        n_slip = 2 * N if L.has_slip_limit else 0
+        return 4 * N + axes * N + N + L.n_obs * N + self.nu + n_tr + n_slip
 
     @property
     def kernel(self) -> Kernel:
@@ -215,6 +216,18 @@ class CondensedQP:
                 add(ca.horzcat(G_tr, t_cols), centre - radius, _INF)  # z + t >= centre - r
             else:
                 add(G_tr, centre - radius, centre + radius)
+        # slip bound (qp.py): front at stages 0..N-1 on (vy_i, omega_i, delta_i), rear at states 1..N
+        if L.has_slip_limit:
+            inv_v = 1.0 / slip_speeds(q["trust_states"], float(L.motion_lower[0]), ca.fmax)
+            for i in range(N):
+                steer = ca.SX(1, self.nu)
+                steer[0, 2 * i] = 1.0
+                row = steer - inv_v[i] * (Gam[i][3, :] + L.l_f * Gam[i][5, :])
+                free = -inv_v[i] * (g[i][3] + L.l_f * g[i][5])
+                add(row, -L.slip_limit - free, L.slip_limit - free)
+            for i in range(1, N + 1):
+                free = inv_v[i] * (L.l_r * g[i][5] - g[i][3])
+                add(inv_v[i] * (L.l_r * Gam[i][5, :] - Gam[i][3, :]), -L.slip_limit - free, L.slip_limit - free)
         G = ca.vertcat(*rows)
         assert G.shape[0] == self.m
         x_lower = np.concatenate([np.tile(L.input_lower, N), np.zeros(self.n_s + self.n_t)])

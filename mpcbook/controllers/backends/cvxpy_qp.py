@@ -43,7 +43,7 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from ..qp import QPLayout, QPSolution, StageQP
+from ..qp import QPLayout, QPSolution, StageQP, slip_speeds
 
 __all__ = ["CvxpyBackend", "SOLVERS", "FORMULATIONS", "cvxpy_status", "OSQP_MAX_ITER"]
 
@@ -211,6 +211,14 @@ class CvxpyBackend:
                 if N > 1:
                     rows += [moved <= r_z, -moved <= r_z]
             groups["scheduling trust region"] = rows
+        if L.has_slip_limit:
+            # slip-angle bound (qp.py): front at stages 0..N-1, rear at states 1..N, 1 / (scheduled speed) a parameter
+            inv_v = cp.Parameter(N + 1, name="inv_v_bar", nonneg=True)
+            params["inv_v_bar"] = inv_v
+            front = u[0, :] - cp.multiply(inv_v[:N], z[3, :N] + L.l_f * z[5, :N])
+            rear = cp.multiply(inv_v[1:], L.l_r * z[5, 1:] - z[3, 1:])
+            groups["slip bound"] = [front <= L.slip_limit, -front <= L.slip_limit,
+                                    rear <= L.slip_limit, -rear <= L.slip_limit]
         self.constraint_groups = groups
         self.problem = cp.Problem(cp.Minimize(objective), [c for group in groups.values() for c in group])
         self.z, self.u, self.s, self.t, self.params = z, u, s, t, params
@@ -229,6 +237,8 @@ class CvxpyBackend:
         if "z_bar" in self.params:
             values["z_bar"] = qp.trust_states[:N].T
             values["delta_bar"] = qp.trust_inputs
+        if "inv_v_bar" in self.params:
+            values["inv_v_bar"] = 1.0 / slip_speeds(qp.trust_states, self.layout.motion_lower[0])
         return values
 
     def set_parameters(self, qp: StageQP) -> None:

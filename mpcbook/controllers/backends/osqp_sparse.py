@@ -22,6 +22,8 @@ slack                           ``s``                                           
 (14e) inputs                    ``u_i``                                         Table II box
 rates (Sec. IV)                 ``u_0``, ``u_i - u_{i-1}``                      ``u_{k-1} +- du``
 trust region (optional)         ``(vx, vy, psi)_i -+ t``, ``delta_i -+ t``      centre ``+- r``
+slip bound (optional)           ``delta_i - (vy_i + l_f omega_i) / v_i``;       ``+- L``
+                                ``(l_r omega_i - vy_i) / v_i`` (qp.py)
 ==============================  ==============================================  =====================
 
 ``P = 2 diag(W, R, rho_2, 0)`` and ``q = [-2 W z_ref, 0, rho_1, rho_tr]`` (the constant
@@ -40,7 +42,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from ..qp import TRUST_STATES, QPLayout, QPSolution, StageQP
+from ..qp import TRUST_STATES, QPLayout, QPSolution, StageQP, slip_speeds
 from .cvxpy_qp import OSQP_MAX_ITER
 
 __all__ = ["SparseQP", "SparseOSQPBackend", "osqp_status"]
@@ -141,6 +143,13 @@ class SparseQP:
                 block("trust_t", [self.r_trust + a for a in range(2 * m)], [self.i_t0 + a for a in range(m)] * 2)
                 self.r_tpos = new_rows(m)
                 block("tpos", [self.r_tpos + a for a in range(m)], [self.i_t0 + a for a in range(m)])
+        if L.has_slip_limit:  # front rows i = 0..N-1 on (vy_i, omega_i, delta_i), then rear rows on (vy, omega)_{i+1}
+            self.r_slip = new_rows(2 * N)
+            block("slip_front_z", [self.r_slip + i for i in range(N) for _ in range(2)],
+                  [iz(i) + b for i in range(N) for b in (3, 5)])
+            block("slip_front_u", [self.r_slip + i for i in range(N)], [iu(i) for i in range(N)])
+            block("slip_rear", [self.r_slip + N + i for i in range(N) for _ in range(2)],
+                  [iz(i + 1) + b for i in range(N) for b in (3, 5)])
         self.m = self._row
 
         # COO -> CSC once; `order[k]` is the CSC position of COO entry k
@@ -167,6 +176,8 @@ class SparseQP:
         for i in range(N):
             self._put(f"I{i}", 1.0)
         self._put("rate-", -1.0)
+        if L.has_slip_limit:
+            self._put("slip_front_u", 1.0)
         if L.has_trust_region:
             self._put("trust", 1.0)
             if L.trust_soft:
@@ -186,6 +197,9 @@ class SparseQP:
         self.u[self.r_inputs:self.r_inputs + 2 * N] = np.tile(L.input_upper, N)
         rate = np.tile(L.input_rate, N)
         self.l[self.r_rate:self.r_rate + 2 * N], self.u[self.r_rate:self.r_rate + 2 * N] = -rate, rate
+        if L.has_slip_limit:
+            self.l[self.r_slip:self.r_slip + 2 * N] = -L.slip_limit
+            self.u[self.r_slip:self.r_slip + 2 * N] = L.slip_limit
         if L.has_trust_region and L.trust_soft:
             m = self.n_t
             self.l[self.r_trust:self.r_trust + m] = -np.inf  # z - t <= centre + r (the upper bound per step)
@@ -201,6 +215,10 @@ class SparseQP:
         self._put("road", qp.road_normal)
         if L.n_obs:
             self._put("obs", np.stack([qp.obs_a, qp.obs_b], axis=-1))
+        if L.has_slip_limit:
+            inv_v = 1.0 / slip_speeds(qp.trust_states, L.motion_lower[0])
+            self._put("slip_front_z", np.outer(inv_v[:N], [-1.0, -L.l_f]))
+            self._put("slip_rear", np.outer(inv_v[1:], [-1.0, L.l_r]))
         Ax = np.empty_like(self._values)
         Ax[self.order] = self._values
         q = self.q_const.copy()

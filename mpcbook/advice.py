@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["discretization_warning", "lpvmpc_speed_warning"]
+__all__ = ["discretization_warning", "lpvmpc_speed_warning", "horizon_warning"]
 
 
 def discretization_warning(scenario) -> str | None:
@@ -55,3 +55,24 @@ def lpvmpc_speed_warning(scenario) -> str | None:
     return (f"{scenario.source}: speeds up to {v_top:.1f} m/s; the paper's LPVMPC (Algorithm 1, eq. (12) embedding,"
             f" N = {mpc.horizon}) is linearly unstable above about {v_crit:.1f} m/s on a straight road (chapter 7);"
             " consider [controller] embedding = \"secant\" (chapter 8)")
+
+
+def horizon_warning(scenario) -> str | None:
+    """One line when the horizon's look-ahead is shorter than the stopping distance at the scenario's top speed.
+
+    The look-ahead is ``N ts v`` and the stopping distance ``v^2 / (2 |a_min|)`` (Table II's braking
+    limit), at the top speed ``v`` of the reference and the initial state. Only scenarios with
+    obstacles are checked: there a short horizon sees an obstacle too late to stop for it, so the
+    plan can only steer round it (a blocked road needs ``brake_for_blockage``, chapter 6), and the
+    shorter the horizon, the harder the swerve (with ``horizon = 1``: infeasible steps).
+    """
+    mpc = scenario.mpc
+    if not scenario.obstacles or mpc.a_min >= 0:
+        return None
+    v_top = float(max(scenario.initial_state[2], np.max(scenario.reference[:, 2])))
+    look, stop = mpc.horizon * mpc.ts * v_top, v_top**2 / (2.0 * abs(mpc.a_min))
+    if look >= stop:
+        return None
+    return (f"{scenario.source}: horizon N = {mpc.horizon} looks {look:.1f} m ahead at {v_top:.1f} m/s, less than"
+            f" the {stop:.1f} m needed to stop at a_min = {mpc.a_min:g} m/s^2: an obstacle comes into view too late"
+            " to stop for, only to steer round")

@@ -139,7 +139,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .advice import discretization_warning, lpvmpc_speed_warning
+    from .advice import discretization_warning, horizon_warning, lpvmpc_speed_warning
     from .scenario import load_scenario
     from .simulate import simulate
 
@@ -153,17 +153,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError(f"mpcbook simulate: --solver {args.solver} is not one of the {args.controller}'s "
                          f"({', '.join(allowed)})")
     out_dir = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{args.controller}"
-    warnings = [discretization_warning(scenario)]
+    short_horizon = horizon_warning(scenario)
+    warnings = [discretization_warning(scenario), short_horizon]
     if args.controller == "lpvmpc":
         warnings.append(lpvmpc_speed_warning(scenario))
     for warning in filter(None, warnings):
         print(f"warning: {warning}", file=sys.stderr)
-    if scenario.note:
-        print(f"note: {scenario.source}: {scenario.note}", file=sys.stderr)
+    note = scenario.note
+    if args.controller != "lpvmpc" and scenario.lpvmpc_note:  # print notes only for the controller they concern
+        note = note.removesuffix(scenario.lpvmpc_note).removesuffix("; also ") or None
+    if note:
+        print(f"note: {scenario.source}: {note}", file=sys.stderr)
     path = out_dir / "result.json"
     result = simulate(scenario, args.controller, solver=args.solver, progress=not args.quiet, checkpoint=path)
     result.to_json(path)
-    _print_summary(result, path)
+    _print_summary(result, path, short_horizon)
     if args.figures:
         _file_backend()
         from .plots import save_figures
@@ -173,7 +177,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 130 if result.interrupted else 0
 
 
-def _print_summary(result, path: Path) -> None:
+def _print_summary(result, path: Path, short_horizon: str | None = None) -> None:
     s = result.summary
     t = s["solve_time_s"]
     clearance = "n/a (no obstacle)" if s["min_clearance_m"] is None else f"{s['min_clearance_m']:.3f} m"
@@ -191,6 +195,8 @@ def _print_summary(result, path: Path) -> None:
     ]
     if result.interrupted:
         lines.append("  interrupted: the completed steps are saved")
+    if short_horizon and (s["failures"] or s["collision"] or result.terminated):
+        lines.append(f"  the horizon is a likely cause: {short_horizon.split(': ', 1)[1]}")
     lines.append(f"  wrote {path}")
     print("\n".join(lines))
     warning = validity_warning(s.get("model_validity"))

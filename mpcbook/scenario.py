@@ -84,7 +84,11 @@ class Scenario:
     vehicle : VehicleParams
         Table I.
     note : str or None
-        What mpcbook changed and why (a blocked road re-timed to brake before it).
+        What mpcbook changed and why (a blocked road re-timed to brake before it; the LPVMPC's
+        embedding chosen for the speeds), all of it.
+    lpvmpc_note : str or None
+        The part of ``note`` that concerns the LPVMPC alone (its embedding); ``mpcbook simulate``
+        prints it for LPVMPC runs only.
     """
 
     name: str
@@ -100,6 +104,7 @@ class Scenario:
     steps: int
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     note: str | None = None
+    lpvmpc_note: str | None = None
 
     @property
     def reference(self) -> np.ndarray:
@@ -319,7 +324,7 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
         raise ScenarioError(src, "initial.state", "missing (required)")
     z0 = _vector(src, "initial.state", initial["state"], 6)
     if z0[2] <= 0:
-        raise ScenarioError(src, "initial.state[2]", f"vx must be > 0, got {z0[2]!r}")
+        raise ScenarioError(src, "initial.state[2]", f"vx must be > 0, got {float(z0[2]):g}")
 
     sim = _table(src, "simulation", data.get("simulation", {}), {"steps"})
     max_steps = len(x) - 1
@@ -352,13 +357,14 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
         # on by default too): without it the LPVMPC rides the tangent rows at the samples and the
         # continuous path keeps only millimetres (2-4 mm on tests/scenarios; -4 mm with N = 5)
         mpc = mpc.with_(path_margin=True)
+    embedding_note = None
     if auto_embedding:
         mpc, embedding_note = _resolve_auto_embedding(mpc, z0, kinematic_reference(x, y, mpc.ts))
         if embedding_note:
             note = f"{note}; also {embedding_note}" if note else embedding_note
     return Scenario(name=name, description=description, source=src, road_x=x, road_y=y,
                     width_right=width_right, width_left=width_left, obstacles=tuple(obstacles),
-                    initial_state=z0, mpc=mpc, steps=steps, note=note)
+                    initial_state=z0, mpc=mpc, steps=steps, note=note, lpvmpc_note=embedding_note)
 
 
 def _resolve_auto_embedding(mpc: MPCParams, z0: np.ndarray, reference: np.ndarray) -> tuple[MPCParams, str | None]:

@@ -191,8 +191,9 @@ def write_report(results: dict, out: Path, figures: list[str], quick: bool, wall
                   + f"; {paper:.0f}x in the paper.", ""]
     lines += ["## Figures of merit (computed on the continuous plant path)", "",
               "| run | steps | failed | collision | min clearance (m) | max road violation (m) | RMS error (m) "
-              "| peak abs(steer) (deg) | steer-rate sign changes | step time median / max (ms) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| peak abs(steer) (deg) | steer-rate sign changes | step time median / max (ms) "
+              "| tyre model valid (max slip deg, max lateral accel m/s^2) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for scen in SCENARIOS:
         for c in RUNS:
             if (scen, c) not in results:
@@ -204,7 +205,8 @@ def write_report(results: dict, out: Path, figures: list[str], quick: bool, wall
                 f"| {scen} / {c} | {s['steps']} | {s['failures']} | {'YES' if s['collision'] else 'no'} | {clear} | "
                 f"{s['max_road_violation_m']:.4f} | {s['rms_position_error_m']:.3f} | "
                 f"{np.degrees(st.get('peak_abs_delta_rad', 0.0)):.1f} | {st.get('steering_rate_sign_changes', 0)} | "
-                f"{1e3 * s['solve_time_s']['median']:.2f} / {1e3 * s['solve_time_s']['max']:.2f} |")
+                f"{1e3 * s['solve_time_s']['median']:.2f} / {1e3 * s['solve_time_s']['max']:.2f} | "
+                f"{_validity_cell(s.get('model_validity'))} |")
     lines.append("")
     if all(("paper-rt", c) in results for c in CONTROLLERS):
         A = np.asarray(results[("paper-rt", "nmpc")]["states"])[:, :2]
@@ -220,6 +222,15 @@ def write_report(results: dict, out: Path, figures: list[str], quick: bool, wall
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _validity_cell(validity: dict | None) -> str:
+    """``summary.model_validity`` in one table cell: valid or not, the peak slip angle and lateral acceleration."""
+    if not validity:
+        return "-"
+    slip = np.degrees(max(validity["max_abs_slip_front_rad"], validity["max_abs_slip_rear_rad"]))
+    verdict = "yes" if validity["valid"] else f"**no** ({validity['steps_beyond']} steps beyond)"
+    return f"{verdict}: {slip:.1f}, {validity['max_lateral_accel_mps2']:.1f}"
 
 
 def _reading(results: dict, ratios: dict) -> list[str]:

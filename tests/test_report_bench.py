@@ -62,6 +62,15 @@ def test_report_tables_carry_our_numbers_and_the_papers(reproduced):
                 assert rows[row][col] == pytest.approx(expected, abs=0.006)
                 assert rows[row][col + 1] == pytest.approx(1e3 * PAPER_TIMES[scen][ctrl][idx])
     assert "Machine:" in text and "Reading the differences" in text
+    # the tyre-model column: each run's summary.model_validity, re-derived from its result.json
+    for scen in ("paper-rt", "paper-obstacle"):
+        for ctrl in ("nmpc", "lpvmpc"):
+            d = json.loads((reproduced / f"{scen}-{ctrl}" / "result.json").read_text())
+            v = d["summary"]["model_validity"]
+            row = next(line for line in text.splitlines() if line.startswith(f"| {scen} / {ctrl} |"))
+            cell = row.rstrip(" |").rsplit("| ", 1)[1]
+            slip = np.degrees(max(v["max_abs_slip_front_rad"], v["max_abs_slip_rear_rad"]))
+            assert cell.startswith("yes" if v["valid"] else "**no**") and f"{slip:.1f}, " in cell
     split = re.findall(r"([\d.]+) ms per step, of which OSQP's own time \(its update, iterations and polish\) "
                        r"([\d.]+) ms and Python ([\d.]+) ms \((paper-rt|paper-obstacle), medians\)", text)
     assert {m[3] for m in split} == {"paper-rt", "paper-obstacle"}
@@ -97,3 +106,9 @@ def test_bench_json_schema(tmp_path):
     for why in d["missing"].values():
         assert isinstance(why, str) and why
     assert "ratio" in proc.stdout and "horizon sweep" in proc.stdout and "solver" in proc.stdout
+    # the long run (shortened by --quick): the closed loop's wall time against its controller steps
+    long = d["long_run"]
+    assert long["scenario"] == "circuit-lap" and long["steps"] == 200 and long["failures"] == 0
+    assert long["ratio"] == pytest.approx(long["wall_s"] / long["controller_s"])
+    assert long["wall_s"] > long["controller_s"]
+    assert "long run circuit-lap" in proc.stdout

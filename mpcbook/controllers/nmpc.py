@@ -448,14 +448,14 @@ class NMPC:
             per_step = M * (2 if mpc.sampling_margin else 1)
             self._subject_to(opti, "obstacles", ca.vertcat(*rows) >= 0, rows=per_step)
 
-        # ---- optional: the slip-angle bound (not in the paper), |alpha| <= slip_limit, a smooth function of the
+        # optional path constraint: the slip-angle bound (not in the paper), |alpha| <= slip_limit, smooth in the
         # plan once vx >= vx_min > 0: the front axle at (z_i, u_i), i = 0..N-1 (the applied input included), the
         # rear at z_i, i = 1..N (its slip at z_0 is the measured state's, beyond the plan's reach)
         if mpc.slip_limit > 0.0:
-            before, after, inputs = ([M[r, cols] for r in range(M.shape[0])]
-                                     for M, cols in ((Z, slice(0, N)), (Z, slice(1, N + 1)), (U, slice(0, N))))
-            alpha_f, _ = slip_angles(before, inputs, self.problem.vehicle)
-            _, alpha_r = slip_angles(after, inputs, self.problem.vehicle)
+            before, after, u_rows = ([V[r, cols] for r in range(V.shape[0])]
+                                     for V, cols in ((Z, slice(0, N)), (Z, slice(1, N + 1)), (U, slice(0, N))))
+            alpha_f, _ = slip_angles(before, u_rows, self.problem.vehicle)
+            _, alpha_r = slip_angles(after, u_rows, self.problem.vehicle)
             limit = np.full(N, mpc.slip_limit)
             self._subject_to(opti, "slip_front", opti.bounded(-limit, ca.vec(alpha_f), limit), rows=1)
             self._subject_to(opti, "slip_rear", opti.bounded(-limit, ca.vec(alpha_r), limit), rows=1)

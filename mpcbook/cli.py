@@ -9,6 +9,7 @@ written first).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -151,7 +152,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .advice import discretization_warning, lpvmpc_speed_warning
+    from .advice import discretization_warning, horizon_warning, lpvmpc_speed_warning
     from .scenario import load_scenario
     from .simulate import simulate
 
@@ -165,17 +166,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError(f"mpcbook simulate: --solver {args.solver} is not one of the {args.controller}'s "
                          f"({', '.join(allowed)})")
     out_dir = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{args.controller}"
-    warnings = [discretization_warning(scenario)]
+    short_horizon = horizon_warning(scenario)
+    warnings = [discretization_warning(scenario), short_horizon]
     if args.controller == "lpvmpc":
         warnings.append(lpvmpc_speed_warning(scenario))
     for warning in filter(None, warnings):
         print(f"warning: {warning}", file=sys.stderr)
-    if scenario.note:
-        print(f"note: {scenario.source}: {scenario.note}", file=sys.stderr)
+    note = scenario.note
+    if args.controller != "lpvmpc" and scenario.lpvmpc_note:  # print notes only for the controller they concern
+        note = note.removesuffix(scenario.lpvmpc_note).removesuffix("; also ") or None
+    if note:
+        print(f"note: {scenario.source}: {note}", file=sys.stderr)
     path = out_dir / "result.json"
     result = simulate(scenario, args.controller, solver=args.solver, progress=not args.quiet, checkpoint=path)
     result.to_json(path)
-    _print_summary(result, path)
+    _print_summary(result, path, short_horizon)
     if args.figures:
         _file_backend()
         from .plots import save_figures
@@ -185,11 +190,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 130 if result.interrupted else 0
 
 
-def _print_summary(result, path: Path) -> None:
+def _print_summary(result, path: Path, short_horizon: str | None = None) -> None:
     s = result.summary
     t = s["solve_time_s"]
     clearance = "n/a (no obstacle)" if s["min_clearance_m"] is None else f"{s['min_clearance_m']:.3f} m"
-    lines = [
+    lines = []
+    if result.terminated:  # first: nothing below is the figure of a clean run
+        lines.append(f"TERMINATED at {result.terminated}; the figures below cover only the {s['steps']} steps"
+                     " before it")
+    lines += [
         f"{result.scenario} / {result.controller} ({result.solver}): {s['steps']} steps,"
         f" {s['failures']} failed, collision: {'YES' if s['collision'] else 'no'}",
         f"  min clearance {clearance}, max road violation {s['max_road_violation_m']:.4f} m,"
@@ -199,10 +208,24 @@ def _print_summary(result, path: Path) -> None:
     ]
     if result.interrupted:
         lines.append("  interrupted: the completed steps are saved")
-    if result.terminated:
-        lines.append(f"  terminated early: {result.terminated}")
+    if short_horizon and (s["failures"] or s["collision"] or result.terminated):
+        lines.append(f"  the horizon is a likely cause: {short_horizon.split(': ', 1)[1]}")
     lines.append(f"  wrote {path}")
     print("\n".join(lines))
+    warning = validity_warning(s.get("model_validity"))
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+
+
+def validity_warning(validity: dict | None) -> str | None:
+    """One line saying how far a run went beyond the linear tyre (``summary.model_validity``), or ``None``."""
+    if not validity or validity["valid"]:
+        return None
+    slip = max(validity["max_abs_slip_front_rad"], validity["max_abs_slip_rear_rad"])
+    return (f"the run leaves the tyre model's range on {validity['steps_beyond']} steps: slip angle up to"
+            f" {math.degrees(slip):.1f} deg (linear to {math.degrees(validity['slip_limit_rad']):.1f} deg),"
+            f" lateral acceleration up to {validity['max_lateral_accel_mps2']:.1f} m/s^2 (friction limit"
+            f" {validity['friction_limit_mps2']:.1f} m/s^2); eq. (3)'s linear tyre is not a real car there")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

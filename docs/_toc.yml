@@ -13,10 +13,15 @@ parts:
       - file: chapters/06_reproducing_the_paper
       - file: chapters/07_stability
       - file: chapters/08_beyond_the_paper
+      - file: chapters/09_moving_obstacles
   - caption: Reference
     chapters:
       - file: paper-notes
       - file: cli
       - file: file-formats
       - file: api
+      - file: campaigns
+      - file: instructors
       - file: design
+      - file: mutation
+      - file: changes

@@ -22,7 +22,7 @@ from mpcbook.model import dynamics, plant_substeps
 from mpcbook.params import VehicleParams
 
 SUMMARY_KEYS = {"steps", "failures", "collision", "min_clearance_m", "max_road_violation_m",
-                "rms_position_error_m", "solve_time_s", "clearance_per_obstacle_m", "status_counts"}
+                "rms_position_error_m", "solve_time_s", "clearance_per_obstacle_m", "status_counts", "model_validity"}
 STEERING_KEYS = {"peak_abs_delta_rad", "steering_rate_sign_changes", "delta_limit_steps", "accel_limit_steps",
                  "rate_limit_steps"}
 LIMITS = {"delta_max": 0.5, "a_bounds": (-6.0, 2.0), "rate": (0.2, 1.5)}

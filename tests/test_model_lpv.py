@@ -188,7 +188,8 @@ def test_scheduling_of_one_state_and_of_a_batch():
 
 @pytest.mark.parametrize("vx", [0.0, float("nan"), float("inf")])
 def test_unusable_scheduled_speed_is_named(vx):
-    with pytest.raises(ValueError, match=r"^scheduled speed vx must be finite and non-zero, got"):
+    message = r"^p\[0\] \(vx\): the scheduled speed must be finite and non-zero, got (0|nan|inf) m/s$"
+    with pytest.raises(ValueError, match=message):
         continuous_matrices([vx, 0.0, 0.0, 0.0])
 
 
@@ -201,7 +202,7 @@ def test_negative_speed_is_a_valid_schedule_and_the_parameters_are_used():
 
 
 def test_unknown_discretisation_is_named():
-    with pytest.raises(ValueError, match=r"^method must be 'euler' or 'zoh', not 'rk4'$"):
+    with pytest.raises(ValueError, match=r"^method: must be one of 'euler', 'zoh', got 'rk4'$"):
         discrete_matrices([10.0, 0.0, 0.0, 0.0], 0.05, method="rk4")
     with pytest.raises(ValueError, match=r"^method must be 'rk4' or 'euler', not 'zoh'$"):
         simulate_inputs(np.array([0, 0, 10.0, 0, 0, 0]), np.zeros((1, 2)), 0.05, method="zoh")

@@ -219,7 +219,7 @@ def test_cli_rejects_a_bad_velocity_with_exit_2(tmp_path, capsys):
 
 def test_result_json_obstacles_carry_their_velocity():
     for name, expected in (("overtake-straight", {"x": 25.0, "y": 0.0, "radius": 1.0, "vx": 6.0, "vy": 0.0}),
-                           ("../straight-lane-change", {"x": 45.0, "y": 0.0, "radius": 1.0, "vx": 0.0, "vy": 0.0})):
+                           ("straight-lane-change", {"x": 45.0, "y": 0.0, "radius": 1.0, "vx": 0.0, "vy": 0.0})):
         sc = load_scenario(MOVING / f"{name}.toml").with_steps(3)
         p = sc.control_problem()
         res = run_closed_loop(p, NMPC(p), sc.initial_state, sc.steps)

@@ -52,7 +52,8 @@ def _problem(obstacles=()):
 RESULT_KEYS = {"scenario", "controller", "solver", "ts", "horizon", "obstacles", "road", "time", "states", "inputs",
                "reference", "solve_time_s", "status", "summary", "interrupted", "settings", "plans"}
 SUMMARY_KEYS = {"steps", "failures", "collision", "min_clearance_m", "max_road_violation_m", "rms_position_error_m",
-                "solve_time_s", "clearance_per_obstacle_m", "status_counts", "max_road_violation_path_m", "steering"}
+                "solve_time_s", "clearance_per_obstacle_m", "status_counts", "max_road_violation_path_m", "steering",
+                "model_validity"}
 
 
 def test_result_layout_and_replay(tmp_path):
@@ -67,7 +68,7 @@ def test_result_layout_and_replay(tmp_path):
     assert len(d["states"]) == K + 1 and len(d["reference"]) == K + 1 and len(d["time"]) == K + 1
     assert len(d["inputs"]) == K and len(d["status"]) == K and len(d["solve_time_s"]) == K
     assert (d["scenario"], d["controller"], d["solver"], d["ts"], d["horizon"]) == ("t", "pursuit", "none", 0.05, 8)
-    assert d["obstacles"] == [{"x": 30.0, "y": 4.0, "radius": 0.5}] and d["interrupted"] is False
+    assert d["obstacles"] == [{"x": 30.0, "y": 4.0, "radius": 0.5, "vx": 0.0, "vy": 0.0}] and d["interrupted"] is False
     assert d["road"] == {"width_right": 2.0, "width_left": 2.0}
     np.testing.assert_allclose(d["time"], 0.05 * np.arange(K + 1), rtol=0, atol=1e-15)
     np.testing.assert_array_equal(d["reference"], problem.reference[: K + 1])
@@ -212,7 +213,10 @@ def test_a_non_finite_input_never_reaches_the_plant():
     np.testing.assert_array_equal(np.array(seen), res.inputs)
 
 
-def test_checkpoint_holds_the_completed_steps_during_the_run(tmp_path):
+def test_checkpoint_holds_the_completed_steps_during_the_run(tmp_path, monkeypatch):
+    import mpcbook.simulate as simulate_module
+
+    monkeypatch.setattr(simulate_module, "CHECKPOINT_COST_RATIO", 0.0)  # every 50 steps, however cheap a step
     problem = _problem()
     ckpt = tmp_path / "out" / "result.json"
     read = {}
@@ -269,7 +273,7 @@ def test_plant_leaving_its_domain_ends_the_run_without_nan(tmp_path):
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, brake=True), np.array([0, 0, 3.0, 0, 0, 0]), 60)
     K = res.summary["steps"]
-    assert res.terminated.startswith(f"step {K}: plant speed vx fell to ") and "m/s (< 0.1)" in res.terminated
+    assert res.terminated.startswith(f"step {K}: plant speed vx fell from ") and "m/s (< 0.1)" in res.terminated
     assert K < 60 and len(res.inputs) == len(res.status) == len(res.plans) == len(res.infos) == K
     assert np.all(np.isfinite(res.states)) and np.all(res.states[:, 2] >= 0.1)
     text = res.to_json(tmp_path / "result.json").read_text()

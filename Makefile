@@ -21,7 +21,7 @@ reproduce: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check mpcbook tests $(wildcard chapters)
-	MPLBACKEND=Agg MPCBOOK_QUICK=1 MPCBOOK_COMPILE=0 $(BIN)/python -m pytest -q
+	MPLBACKEND=Agg MPCBOOK_QUICK=1 MPCBOOK_COMPILE=0 $(BIN)/python -m pytest -q -n auto --dist loadfile --durations=25
 
 # the chapters unshortened (no MPCBOOK_QUICK), executed in place of the tests' quick run
 chapters: $(STAMP)

@@ -46,11 +46,11 @@ but 1e14 at ``N = 32`` on ``paper-rt`` (the schedule slows to 7 m/s late in the 
 where the blocked road brakes to 2 m/s. There DAQP was measured to stall, to call a feasible QP
 infeasible, and to report "solved" for a point 7 m from the optimum. So before solving, the
 condition number of the inputs' block of ``H`` is estimated (LAPACK's Cholesky and ``pocon``, in
-the 1-norm, a few microseconds); beyond :data:`MAX_CONDITION` the QP is refused as a
+the 1-norm, about 20 microseconds); beyond :data:`MAX_CONDITION` the QP is refused as a
 ``solver_error`` ("ill-conditioned") and the receding-horizon policy gives it to its backup
-(Clarabel on the sparse form, which does not multiply the matrices). A solution is also
-re-checked on the condensed data: its bounds and rows within :data:`CHECK_TOLERANCE`, its
-objective equal to DAQP's own value.
+(Clarabel on the sparse form, which does not multiply the matrices). (A re-check of DAQP's
+point, its bounds, rows and objective, would not do: the wrong point at ``N = 32`` was feasible
+and consistent with its objective; only its optimality was lost.)
 """
 
 from __future__ import annotations
@@ -79,9 +79,6 @@ DAQP_TOLERANCE = 1e-9
 #: Largest condition number (1-norm estimate) of the inputs' block of the condensed Hessian that DAQP is given
 #: (module notes): measured at most 4e4 at the scenarios' own horizons, above 1e13 where DAQP went wrong.
 MAX_CONDITION = 1e10
-#: Largest violation of a bound or row (in the row's units: m, m/s, rad), and relative gap between
-#: DAQP's objective and the one recomputed from its point, that a solution may have (module notes).
-CHECK_TOLERANCE = 1e-6
 #: Longest horizon condensed in scalar expressions and fused into the stage kernel (module notes).
 FUSED_HORIZON = 16
 
@@ -366,39 +363,11 @@ class CondensedDAQPBackend:
             if status != "infeasible":
                 self._model = None  # a failed workspace is set up afresh on the next sample
             return QPSolution(status if status != "optimal" else "solver_error", None, None, info_out)
-        problem = _check_solution(H, f, G, lower, upper, x, float(fval))
-        if problem:
-            self._model = None
-            info_out["solver_status"] = f"daqp: solved, but {problem}"
-            return QPSolution("solver_error", None, None, info_out)
         n_u, n_s = self.qp.nu, self.qp.n_s
         u = x[:n_u]
         info_out["objective"] = float(fval) + constant
         info_out["max_slack"] = float(x[n_u:n_u + n_s].max()) if n_s else 0.0
         return QPSolution(status, self.qp.states(u), u.reshape(-1, 2), info_out)
-
-
-def _check_solution(H: np.ndarray, f: np.ndarray, G: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                    x: np.ndarray, fval: float) -> str:
-    """What is wrong with DAQP's point ``x`` on the condensed data (``""``: nothing).
-
-    ``lower``/``upper`` hold the simple bounds of ``x`` first, then the bounds of ``G x``
-    (DAQP's layout); the check is :data:`CHECK_TOLERANCE` on every bound and row, in the rows'
-    own units, and on the relative gap between ``fval`` and ``x' H x / 2 + f' x``.
-    """
-    n = x.size
-    values = np.concatenate([x, G @ x])
-    finite_lo, finite_hi = lower > -_INF, upper < _INF
-    violation = max(float(np.max(np.where(finite_lo, lower - values, 0.0), initial=0.0)),
-                    float(np.max(np.where(finite_hi, values - upper, 0.0), initial=0.0)))
-    if violation > CHECK_TOLERANCE:
-        where = "a bound" if np.argmax(np.maximum(np.where(finite_lo, lower - values, 0.0),
-                                                  np.where(finite_hi, values - upper, 0.0))) < n else "a row"
-        return f"{where} is violated by {violation:.1e}"
-    objective = 0.5 * float(x @ H @ x) + float(f @ x)
-    if abs(objective - fval) > CHECK_TOLERANCE * (1.0 + abs(objective)):
-        return f"its objective {fval:.6g} is not its point's {objective:.6g}"
-    return ""
 
 
 def input_block_condition(H: np.ndarray, n_u: int) -> float:

@@ -3,7 +3,7 @@
 The equations of the LPVMPC (eq. 8, eq. 12, Algorithm 1's rules) are written once, as functions
 of vectors over the predicted steps, and evaluated two ways: on NumPy arrays (the readable
 reference, the chapters and the tests) and on CasADi symbols, from which
-:mod:`mpcbook.controllers.kernel` builds one compiled function per controller (the fast path).
+:mod:`mpcbook.controllers.kernel` builds one compiled function per controller (the fast backends).
 They use only arithmetic, slicing and the operations of the two namespaces below, chosen by
 :func:`namespace` from the type of an argument. The model of eq. (3) does the same
 (:func:`mpcbook.model.dynamics`).

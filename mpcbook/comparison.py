@@ -161,9 +161,9 @@ def compare(scenario, variants: Iterable[Variant] = VARIANTS, steps: int | None 
             reference_label: str | None = None, readable: bool = True) -> list[dict]:
     """Run every variant on ``scenario``; add cost and time ratios against the NMPC row.
 
-    Every LPVMPC variant runs on the fast path (its figures and ``median_step_ms``) and, with
-    ``readable``, once more on the readable CVXPY path for ``median_readable_ms`` (the same
-    trajectory; only the time is kept).
+    Every LPVMPC variant runs on the condensed backend, :data:`FAST_SOLVER` (its figures and
+    ``median_step_ms``) and, with ``readable``, once more on the readable CVXPY path for
+    ``median_readable_ms`` (the same trajectory; only the time is kept).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Compiled CasADi functions for the numbers of a sample: the LPVMPC's fast path.
+"""Compiled CasADi functions for the numbers of a sample: the fast backends of the LPVMPC and the RTI.
 
 A step of the LPVMPC is a few hundred small array operations (Algorithm 1's schedule, eq. (12),
 the rows of eq. (6) and (8), the path margin, condensing). Each NumPy call costs a microsecond or

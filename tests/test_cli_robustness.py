@@ -182,9 +182,12 @@ def test_simulate_prints_the_scenarios_note(tmp_path, capsys):
     err = capsys.readouterr().err.splitlines()
     notes = [line for line in err if line.startswith("note: ")]
     assert len(notes) == 1 and notes[0].startswith(f"note: {path}: ") and "blocks the whole road" in notes[0]
-    # its braking reference ends below the Euler prediction's critical speed: said too, one line
-    assert [line for line in err if not line.startswith("note: ")] == [
-        line for line in err if line.startswith(f"warning: {path}: speeds down to ")]
+    # its braking reference ends below the Euler prediction's critical speed, and N = 8 looks less far
+    # ahead than the car needs to stop: each said once, one line each, and nothing else
+    warnings = [line for line in err if not line.startswith("note: ")]
+    assert len(warnings) == 2 and all(line.startswith(f"warning: {path}: ") for line in warnings)
+    assert sum(" speeds down to " in line for line in warnings) == 1
+    assert sum(" looks " in line and " needed to stop " in line for line in warnings) == 1
 
 
 def test_an_internal_error_exits_1(tmp_path):

@@ -128,7 +128,7 @@ def test_reference_solutions_get_full_marks_and_broken_submissions_the_right_mar
     code_ = main(["grade", str(submissions), "--out", str(out), "--timeout", "900", "--gradescope", "--quiet"])
     assert code_ == 0
     rows = read_rows(out)
-    assert len(rows) == 8 + len(broken) == 19
+    assert len(rows) == len(edition) + len(broken) and len(broken) >= 11  # one reference notebook per chapter
     header = next(csv.reader(open(out / "grades.csv", encoding="utf-8")))
     assert header[:2] == ["submission", "total"] and header[-2:] == ["max", "status"]
     assert header[2:-2] == list(EXERCISES)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from mpcbook.exercises import EXERCISES
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -26,7 +28,7 @@ def wheel(tmp_path_factory):
 def test_the_wheel_has_no_solution_file(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     solution_files = sorted(ROOT.joinpath("solutions").glob("ch*.py"))
-    assert len(solution_files) == 8  # the checkout has them
+    assert len(solution_files) == len({e.chapter for e in EXERCISES.values()})  # the checkout has one per chapter
     assert not [n for n in names if n.startswith("solutions/") or "/solutions/" in n or "exercises/solutions" in n]
     sources = [zipfile.ZipFile(wheel).read(n).decode("utf-8", "replace") for n in names if n.endswith(".py")]
     for path in solution_files:  # nor their code under any other name
@@ -67,4 +69,4 @@ def test_a_wheel_install_imports_the_checks_but_no_solution(wheel, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "no module: mpcbook.exercises.solutions" in proc.stdout
     assert "not installed with mpcbook" in proc.stdout
-    assert "guard works" in proc.stdout and "24 exercises" in proc.stdout
+    assert "guard works" in proc.stdout and f"{len(EXERCISES)} exercises" in proc.stdout  # every table ships

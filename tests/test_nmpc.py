@@ -447,7 +447,8 @@ def test_obstacle_activity_follows_the_horizons_reach():
         z = np.array([x, 0.0, 12.0, 0.0, 0.0, 0.0])
         centres, r, active = obstacle_parameters(problem, radii, z, window)
         assert active.tolist() == expected
-        np.testing.assert_array_equal(centres, [[20.0, 60.0], [0.0, 0.0]])
+        # static obstacles: the same centre at every predicted step, (M, N + 1, 2)
+        np.testing.assert_array_equal(centres, np.broadcast_to([[[20.0, 0.0]], [[60.0, 0.0]]], (2, len(window), 2)))
         np.testing.assert_array_equal(r, np.where(active, radii, 0.0))
     # the reference's speed counts when it is the larger one
     z = np.array([20.0 - 1.0 - reach - 0.5, 0.0, 2.0, 0.0, 0.0, 0.0])
@@ -483,9 +484,9 @@ def test_push_to_free_side_moves_only_wrong_points_to_the_middle_of_the_gap():
 
 @pytest.mark.parametrize("change, message", [
     ({"vx_min": 0.0}, "^vx_min: must be > 0"),
-    ({"discretization": "rk45"}, "^discretization: must be 'euler' or 'zoh', got 'rk45'$"),
-    ({"heading_bound": "sideways"}, "^heading_bound: must be 'absolute' or 'relative', got 'sideways'$"),
-    ({"horizon": 0}, "^horizon: must be >= 1, got 0$"),
+    ({"discretization": "rk45"}, "^discretization: must be one of 'euler', 'zoh', got 'rk45'$"),
+    ({"heading_bound": "sideways"}, "^heading_bound: must be one of 'absolute', 'relative', got 'sideways'$"),
+    ({"horizon": 0}, "^horizon: must be an integer >= 1, got 0$"),
 ])
 def test_bad_settings_are_named_exactly(change, message):
     with pytest.raises(ValueError, match=message):

@@ -211,7 +211,7 @@ def test_obstacle_clearance_and_plain_form():
     assert obstacle_clearance(0.0, 0.0, ob) == pytest.approx(3.5)
     np.testing.assert_allclose(obstacle_clearance(np.array([0.0, 3.0]), np.array([0.0, 4.0]), ob, margin=0.5),
                                [3.0, -2.0])
-    assert ob.to_dict() == {"x": 3.0, "y": 4.0, "radius": 1.5}
+    assert ob.to_dict() == {"x": 3.0, "y": 4.0, "radius": 1.5, "vx": 0.0, "vy": 0.0}
     assert all(type(v) is float for v in Obstacle(np.int64(1), np.float32(2), 3).to_dict().values())
     np.testing.assert_array_equal(ob.center, [3.0, 4.0])
 

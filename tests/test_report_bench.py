@@ -105,6 +105,12 @@ def test_report_tables_carry_our_numbers_and_the_papers(reproduced):
         assert float(python) == pytest.approx(float(step) - float(solver), abs=0.011)
 
 
+#: Paths whose solver time is our own perf_counter around the solver call (DAQP, IPOPT), not a time the
+#: solver reports from its own clock (CVXPY's solve_time, OSQP's run_time: measured at 0.7 % above the whole
+#: step's median once, on a loaded machine).
+SAME_CLOCK = ("lpvmpc-condensed-daqp", "lpvmpc-secant-hard", "nmpc-ipopt", "nmpc-rti")
+
+
 @pytest.mark.slow
 def test_bench_json_schema(tmp_path):
     path = tmp_path / "bench.json"
@@ -128,8 +134,10 @@ def test_bench_json_schema(tmp_path):
             assert 0 < st["min_s"] <= st["median_s"] <= st["max_s"]
             assert st["speedup"] == pytest.approx(rows[REFERENCE]["median_s"] / st["median_s"])
             assert st["path_gap_m"] >= 0.0 and (name != REFERENCE or st["path_gap_m"] == 0.0)
-            if name not in OPTIONAL_PATHS:  # our paths report the solver's own time, a part of each step
-                assert 0 < st["solver_median_s"] <= st["median_s"], name
+            if name not in OPTIONAL_PATHS:  # our paths report the solver's own time
+                assert st["solver_median_s"] > 0, name
+            if name in SAME_CLOCK:  # timed with our perf_counter inside the step: a part of each step's time
+                assert st["solver_median_s"] <= st["median_s"], name
         # the fast backends solve the readable path's QP: the same plan, hence the same closed loop
         gap = np.max(np.abs(rows["lpvmpc-condensed-daqp"]["rms_position_error_m"]
                             - rows["lpvmpc-cvxpy-osqp"]["rms_position_error_m"]))

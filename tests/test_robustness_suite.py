@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+from scipy.optimize import minimize_scalar
 
 from mpcbook.controllers import make_controller
 from mpcbook.model import dynamics
@@ -86,8 +87,15 @@ def _path_clearance_by_ode(states, inputs, ts, ob):
     for k, u in enumerate(inputs):
         sol = solve_ivp(lambda t, x, u=u: dynamics(x, u), (0, ts), states[k], method="DOP853", rtol=1e-10,
                         atol=1e-10, dense_output=True)
-        xy = sol.sol(np.linspace(0, ts, 101)).T[:, :2]
-        best = min(best, float(np.hypot(xy[:, 0] - ob.x, xy[:, 1] - ob.y).min()))
+        grid = np.linspace(0, ts, 101)
+        xy = sol.sol(grid).T[:, :2]
+        d = np.hypot(xy[:, 0] - ob.x, xy[:, 1] - ob.y)
+        j = int(np.argmin(d))
+        # the sampled minimum, refined between its neighbours (a path through the centre reaches 0 exactly)
+        near = minimize_scalar(lambda t, sol=sol: float(np.hypot(*(sol.sol(t)[:2] - ob.center))),
+                               bounds=(grid[max(j - 1, 0)], grid[min(j + 1, 100)]), method="bounded",
+                               options={"xatol": 1e-12})
+        best = min(best, float(d[j]), float(near.fun))
     return best - ob.radius
 
 

@@ -166,7 +166,8 @@ def test_reference_solutions_get_full_marks_and_broken_submissions_the_right_mar
         assert sum(t["score"] for t in gradescope["tests"]) == gradescope["score"]
         assert all({"name", "score", "max_score", "status", "output"} <= set(t) for t in gradescope["tests"])
     assert "not a notebook" in (out / "feedback" / "carol.md").read_text(encoding="utf-8")
-    assert "19 submissions" in capsys.readouterr().out
+    in_full = sum(row["status"] == "graded" for row in rows.values())
+    assert f"{len(rows)} submissions, {in_full} graded in full" in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -15,14 +15,17 @@ spacing follows the speed profile
 with ``v_b(d)`` the largest speed from which samples that each lose ``b t_s`` (spacing = speed
 times ``t_s``) reach ``v_stop`` within the distance ``d``, ``(v_b^2 - v_{stop}^2) / (2 b) + t_s
 (v_b + v_{stop}) / 2 = d`` (the continuous ``sqrt(v_stop^2 + 2 b d)`` brakes harder than ``b``
-between samples, by ``b t_s / (2 v)`` relative). It brakes at ``b = 0.5 |a_min|`` to
-``v_stop = vx_min`` (the lower speed bound of Table II; the model is singular at ``vx = 0``) at
-``s_stop``, a gap ``stop_gap`` before the
-blocking disc (radius plus safety margin), measured along the road. The reference
-**ends** there, so the run ends with the car creeping towards the stopping point, on the
-road and clear of the obstacle. Both controllers simply track the new reference; the
-braking starts as soon as the remaining distance requires it, i.e. within braking
-distance, long before the horizon reaches the obstacle.
+between samples, by ``b t_s / (2 v)`` relative). It brakes at ``b = 0.5 |a_min|`` to a stop,
+``v_stop = 0``, at ``s_stop``, a gap ``stop_gap`` before the blocking disc (radius plus safety
+margin), measured along the road. The reference **ends** there and its last row stands (zero
+speed and yaw rate); the run keeps every requested step, the car standing at the stopping
+point, on the road and clear of the obstacle. For that run the lowest speed ``vx_min`` is 0 (the
+low-speed model of :func:`mpcbook.model.slip_angles` keeps eq. (3) and eq. (12) finite at
+``vx = 0``, and the plant's brakes hold a standing car). A scenario file that sets ``vx_min``
+itself keeps it: the reference then brakes to ``vx_min`` and ends at the stopping point, and so
+does the run. Both controllers simply track the new reference; the braking starts as soon as the
+remaining distance requires it, i.e. within braking distance, long before the horizon reaches
+the obstacle.
 
 With ``brake_for_blockage = false`` the paper's behaviour is kept: the blockage is seen too
 late, the steps become infeasible, the controllers' fallbacks brake, and
@@ -121,7 +124,7 @@ def retime_to_stop(x: np.ndarray, y: np.ndarray, ts: float, s_stop: float, v_sto
     s_stop : float
         Arc length where the reference ends, m (> 0).
     v_stop : float
-        Speed at the stopping point, m/s (> 0).
+        Speed at the stopping point, m/s (>= 0; 0 is a stop).
     decel : float
         Deceleration of the braking profile, m/s^2 (> 0).
 
@@ -145,7 +148,7 @@ def retime_to_stop(x: np.ndarray, y: np.ndarray, ts: float, s_stop: float, v_sto
         v_cap = 0.5 * (-bt + np.sqrt(bt**2 + 4.0 * (v_stop**2 - bt * v_stop + 2.0 * decel * left)))
         v = max(min(float(np.interp(here, s, v_ref)), v_cap), v_stop)
         pts.append(min(here + v * ts, s_stop))
-    if len(pts) > 2 and pts[-1] - pts[-2] < 0.25 * v_stop * ts:  # no near-coincident last point
+    if len(pts) > 2 and pts[-1] - pts[-2] < max(0.25 * v_stop * ts, 1e-3):  # no near-coincident last point
         pts.pop(-2)
     S = np.array(pts)
     return np.interp(S, s, x), np.interp(S, s, y)

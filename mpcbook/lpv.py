@@ -2,7 +2,7 @@
 
 The paper schedules on ``p = (vx, vy, delta, psi)`` and writes eq. (3) as
 ``z_dot = A_c(p) z + B_c(p) u``. This is a quasi-LPV *rewriting*, not a
-linearisation: for every state with ``vx != 0`` and every input the identity
+linearisation: for every state and every input the identity
 ``A_c(p) z + B_c(p) u == f(z, u)`` holds exactly (docs/paper-notes.md, exact-embedding;
 tested to machine precision). Two things the paper's text gets wrong or leaves implicit:
 
@@ -29,6 +29,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .arrays import namespace
+from .model import low_speed
 from .params import VehicleParams
 
 __all__ = ["scheduling", "lpv_entries", "assemble", "continuous_matrices", "discrete_matrices", "discretize",
@@ -73,7 +74,7 @@ def lpv_entries(vx: Any, vy: Any, delta: Any, psi: Any,
     Parameters
     ----------
     vx, vy, delta, psi : float, numpy.ndarray or casadi.SX
-        The scheduling ``p = (vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx != 0``.
+        The scheduling ``p = (vx, vy, delta, psi)``, m/s, m/s, rad, rad.
     params : VehicleParams, optional
         Table I when ``None``.
 
@@ -97,25 +98,31 @@ def lpv_entries(vx: Any, vy: Any, delta: Any, psi: Any,
     the first two rows rotate ``(vx, vy)`` by the scheduled ``psi`` (eq. 3a-b), the third row
     carries ``vy`` in the ``omega`` column (so ``omega vy`` of eq. 3c), and
     :math:`B_c = [0, 0, 0, \beta_f\cos\delta, 0, \gamma_f;\ 0, 0, 1, 0, 0, 0]^\top`.
+
+    Below :attr:`VehicleParams.v_low` (the low-speed model, :func:`mpcbook.model.slip_angles`) every
+    ``1 / v_x`` above is ``1 / v_{low}`` and the ``delta`` column is scaled by ``v_x / v_{low}``; the
+    embedding stays exact, and finite at ``v_x = 0``. Above ``v_low`` the entries are eq. (12)'s to
+    the last bit.
     """
     P = params or _DEFAULT
     xp = namespace(vx, vy, delta, psi)
     c, s, cd = xp.cos(psi), xp.sin(psi), xp.cos(delta)
     bf, br, gf, gr = P.beta_f, P.beta_r, P.gamma_f, P.gamma_r
+    D, k = low_speed(vx, P.v_low)  # vx and 1 above v_low (the low-speed model, mpcbook.model.slip_angles)
     A = {
         (0, 2): c, (0, 3): -s,  # eq. (3a)
         (1, 2): s, (1, 3): c,  # eq. (3b)
         (2, 5): vy,  # eq. (3c): omega * vy
-        (3, 3): -(bf * cd + br) / vx,  # a44, eq. (3d)
-        (3, 5): -vx - (bf * cd * P.l_f - br * P.l_r) / vx,  # a46
+        (3, 3): -(bf * cd + br) / D,  # a44, eq. (3d)
+        (3, 5): -vx - (bf * cd * P.l_f - br * P.l_r) / D,  # a46
         (4, 5): 1.0,  # eq. (3e)
-        (5, 3): (gr - gf) / vx,  # a64, eq. (3f)
-        (5, 5): -(gf * P.l_f + gr * P.l_r) / vx,  # a66
+        (5, 3): (gr - gf) / D,  # a64, eq. (3f)
+        (5, 5): -(gf * P.l_f + gr * P.l_r) / D,  # a66
     }
     B = {
         (2, 1): 1.0,  # a enters eq. (3c)
-        (3, 0): bf * cd,  # delta enters eq. (3d) through F_yf cos(delta)
-        (5, 0): gf,  # delta enters eq. (3f) through l_f F_yf
+        (3, 0): bf * cd * k,  # delta enters eq. (3d) through F_yf cos(delta)
+        (5, 0): gf * k,  # delta enters eq. (3f) through l_f F_yf
     }
     return A, B
 
@@ -134,7 +141,7 @@ def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np
     Parameters
     ----------
     p : array_like, shape (4,) or (K, 4)
-        Scheduling ``(vx, vy, delta, psi)``, m/s, m/s, rad, rad; ``vx`` finite and non-zero.
+        Scheduling ``(vx, vy, delta, psi)``, m/s, m/s, rad, rad; finite.
     params : VehicleParams, optional
         Table I when ``None``.
 
@@ -152,9 +159,9 @@ def continuous_matrices(p: Any, params: VehicleParams | None = None) -> tuple[np
     if p.shape[-1:] != (4,):
         raise ValueError(f"p: the schedule must end in 4 entries (vx, vy, delta, psi), got shape {p.shape}")
     vx = p[..., 0]
-    if not (np.all(np.isfinite(vx)) and np.all(vx != 0.0)):
-        bad = vx[~(np.isfinite(vx) & (vx != 0.0))].ravel()[0]
-        raise ValueError(f"p[0] (vx): the scheduled speed must be finite and non-zero, got {float(bad):g} m/s")
+    if not np.all(np.isfinite(vx)):
+        bad = vx[~np.isfinite(vx)].ravel()[0]
+        raise ValueError(f"p[0] (vx): the scheduled speed must be finite, got {float(bad):g} m/s")
     A, B = lpv_entries(vx, p[..., 1], p[..., 2], p[..., 3], params)
     return assemble(A, (6, 6), p.shape[:-1]), assemble(B, (6, 2), p.shape[:-1])
 

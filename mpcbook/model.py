@@ -23,6 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .arrays import namespace
 from .params import VehicleParams
 
 __all__ = [
@@ -30,10 +31,13 @@ __all__ = [
     "rhs",
     "tyre_forces",
     "slip_angles",
+    "low_speed",
     "euler_step",
     "rk4_step",
+    "plant_dynamics",
     "plant_step",
     "plant_substeps",
+    "BRAKE_HOLD_SPEED",
     "rk4_function",
     "integrator",
     "simulate_inputs",
@@ -43,7 +47,7 @@ _DEFAULT = VehicleParams()
 
 
 def slip_angles(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[Any, Any]:
-    """Front and rear tyre slip angles (Sec. II-A), rad.
+    r"""Front and rear tyre slip angles (Sec. II-A), rad.
 
     Parameters
     ----------
@@ -57,14 +61,61 @@ def slip_angles(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[An
     Returns
     -------
     alpha_f, alpha_r : float or symbol
-        ``alpha_f = delta - (vy + l_f omega) / vx`` and ``alpha_r = (l_r omega - vy) / vx``.
+        ``alpha_f = delta - (vy + l_f omega) / vx`` and ``alpha_r = (l_r omega - vy) / vx`` for
+        ``vx >= v_low``; below it the low-speed model.
+
+    Notes
+    -----
+    **The low-speed model** (not in the paper). Eq. (3) divides by ``vx`` and cannot describe a car
+    that stops. With :math:`D = \max(v_x, v_{low})` (:attr:`VehicleParams.v_low`, 1 m/s)
+
+    .. math::
+
+        \alpha_f = \frac{v_x \delta - (v_y + l_f\omega)}{D}, \qquad
+        \alpha_r = \frac{l_r\omega - v_y}{D}.
+
+    For ``vx >= v_low`` this is Sec. II-A's slip to the last bit (``vx / vx`` is exactly 1). Below,
+    the numerators are the lateral velocities of the axles (small angles), and the tyre forces
+    drive them to zero with the time constant they have at ``v_low``: the car rolls like the
+    kinematic bicycle (``omega -> vx delta / (l_f + l_r)``, ``vy -> l_r omega``), and at ``vx = 0``
+    it neither drifts nor yaws, whatever the steering. Racing MPC stacks blend the dynamic
+    bicycle into the kinematic one below a few m/s for the same reason; this form needs no
+    second model and keeps eq. (12) exact (:func:`mpcbook.lpv.lpv_entries`).
     """
     p = params or _DEFAULT
     vx, vy, omega = z[2], z[3], z[5]
     delta = u[0]
-    alpha_f = delta - (vy + p.l_f * omega) / vx
-    alpha_r = (p.l_r * omega - vy) / vx
+    D, k = low_speed(vx, p.v_low)
+    alpha_f = delta * k - (vy + p.l_f * omega) / D
+    alpha_r = (p.l_r * omega - vy) / D
     return alpha_f, alpha_r
+
+
+def low_speed(vx: Any, v_low: float) -> tuple[Any, Any]:
+    """The low-speed model's speed ``D = max(vx, v_low)`` and factor ``k = vx / D`` (:func:`slip_angles`).
+
+    Above ``v_low`` they are ``vx`` and 1 exactly, and so are their derivatives (1 and 0), so eq. (3),
+    eq. (12) and every Jacobian of them are the paper's to the last bit there.
+
+    Parameters
+    ----------
+    vx : float, numpy.ndarray or casadi symbol
+        Longitudinal speed(s), m/s.
+    v_low : float
+        :attr:`VehicleParams.v_low`, m/s (> 0).
+
+    Returns
+    -------
+    D : like ``vx``
+        m/s.
+    k : like ``vx``
+        Dimensionless, in ``[0, 1]`` for ``vx`` in ``[0, v_low]``.
+    """
+    if isinstance(vx, (int, float, np.floating)):
+        return (float(vx), 1.0) if vx >= v_low else (float(v_low), float(vx) / v_low)
+    xp = namespace(vx)
+    above = vx >= v_low
+    return xp.where(above, vx, v_low), xp.where(above, 1.0, vx / v_low)
 
 
 def tyre_forces(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[Any, Any]:
@@ -141,13 +192,50 @@ def euler_step(z: Any, u: Any, ts: float, params: VehicleParams | None = None) -
     return z + ts * dynamics(z, u, params)
 
 
-def rk4_step(z: Any, u: Any, h: float, params: VehicleParams | None = None) -> Any:
-    """One classical Runge-Kutta step of length ``h`` (s) under the held input ``u``."""
-    k1 = dynamics(z, u, params)
-    k2 = dynamics(z + 0.5 * h * k1, u, params)
-    k3 = dynamics(z + 0.5 * h * k2, u, params)
-    k4 = dynamics(z + h * k3, u, params)
+def rk4_step(z: Any, u: Any, h: float, params: VehicleParams | None = None, f: Any = None) -> Any:
+    """One classical Runge-Kutta step of length ``h`` (s) under the held input ``u``.
+
+    ``f(z, u, params)`` is the right-hand side, :func:`dynamics` when ``None`` (the plant's is
+    :func:`plant_dynamics`).
+    """
+    f = f or dynamics
+    k1 = f(z, u, params)
+    k2 = f(z + 0.5 * h * k1, u, params)
+    k3 = f(z + 0.5 * h * k2, u, params)
+    k4 = f(z + h * k3, u, params)
     return z + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+#: Below this speed the plant's brakes fade to zero, m/s: they hold a standing car and never drive it
+#: backwards (:func:`plant_dynamics`).
+BRAKE_HOLD_SPEED = 0.05
+
+
+def plant_dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
+    """Eq. (3) as the plant integrates it: :func:`dynamics` with brakes that hold a standing car.
+
+    A braking input ``a < 0`` acts in full above :data:`BRAKE_HOLD_SPEED` and fades linearly to zero
+    as ``vx`` falls to 0, ``a_eff = max(a, a min(1, max(vx, 0) / v_hold))``: a real brake stops the
+    wheels, it does not push the car backwards. Above ``v_hold``, and for ``a >= 0``, this is eq. (3)
+    to the last bit. The controllers' predictions use :func:`dynamics` (their plans keep
+    ``vx >= vx_min >= 0``, where the two agree except within ``v_hold`` of standing).
+
+    Parameters
+    ----------
+    z : casadi.SX or numpy.ndarray, shape (6,)
+        State (m, m, m/s, m/s, rad, rad/s).
+    u : casadi.SX or numpy.ndarray, shape (2,)
+        Input ``[delta, a]`` (rad, m/s^2).
+    params : VehicleParams, optional
+        Table I when ``None``.
+    """
+    if isinstance(z, (ca.SX, ca.MX, ca.DM)) or isinstance(u, (ca.SX, ca.MX)):
+        a = u[1]
+        held = ca.fmax(a, a * ca.fmin(1.0, ca.fmax(z[2], 0.0) / BRAKE_HOLD_SPEED))
+        return dynamics(z, ca.vertcat(u[0], held), params)
+    a = float(u[1])
+    held = max(a, a * min(1.0, max(float(z[2]), 0.0) / BRAKE_HOLD_SPEED))
+    return dynamics(z, np.array([u[0], held], dtype=float), params)
 
 
 def lateral_stiffness(vx: float, params: VehicleParams | None = None) -> float:
@@ -157,12 +245,13 @@ def lateral_stiffness(vx: float, params: VehicleParams | None = None) -> float:
     ``-(beta_f + beta_r + gamma_f l_f + gamma_r l_r) / vx``; the magnitude of either
     eigenvalue is bounded by the sum of the absolute entries of that block (at ``delta = 0``):
     ``|a44| + |a66| = (beta_f + beta_r + gamma_f l_f + gamma_r l_r) / vx``,
-    ``|a64| = |gamma_r - gamma_f| / vx`` and ``|a46| <= vx + |beta_f l_f - beta_r l_r| / vx``.
+    ``|a64| = |gamma_r - gamma_f| / vx`` and ``|a46| <= vx + |beta_f l_f - beta_r l_r| / vx``; below
+    ``v_low`` every ``1 / vx`` is ``1 / v_low`` (the low-speed model) and ``vx`` is ``|vx|``.
     """
     p = params or _DEFAULT
-    v = max(abs(vx), 1e-3)
+    D = max(vx, p.v_low)  # below v_low the slip is taken against v_low (slip_angles)
     return (p.beta_f + p.beta_r + p.gamma_f * p.l_f + p.gamma_r * p.l_r + abs(p.gamma_r - p.gamma_f)
-            + abs(p.beta_r * p.l_r - p.beta_f * p.l_f)) / v + v
+            + abs(p.beta_r * p.l_r - p.beta_f * p.l_f)) / D + abs(vx)
 
 
 def plant_substeps(vx: float, ts: float, params: VehicleParams | None = None,
@@ -178,9 +267,9 @@ def plant_substeps(vx: float, ts: float, params: VehicleParams | None = None,
 
 @lru_cache(maxsize=8)
 def _rk4_step_function(params: VehicleParams) -> ca.Function:
-    """One RK4 step ``(z, u, h) -> z(h)`` as a CasADi function."""
+    """One RK4 step of the plant (:func:`plant_dynamics`), ``(z, u, h) -> z(h)``, as a CasADi function."""
     z, u, h = ca.SX.sym("z", 6), ca.SX.sym("u", 2), ca.SX.sym("h")
-    return ca.Function("rk4_step", [z, u, h], [rk4_step(z, u, h, params)])
+    return ca.Function("rk4_step", [z, u, h], [rk4_step(z, u, h, params, plant_dynamics)])
 
 
 @lru_cache(maxsize=32)

@@ -52,6 +52,14 @@ class VehicleParams:
         Largest slip angle at which the linear tyre of eq. (3) is a fair model, rad (not in the
         paper; 0.1 rad, about 6 degrees: real tyres leave their linear range at a few degrees and
         peak soon after). Used by the model-validity report only.
+    v_low : float
+        Speed below which the slip angles are taken against ``v_low`` instead of ``vx``, m/s (not in
+        the paper; 1 m/s, Table II's lowest speed): ``alpha_f = (vx delta - (vy + l_f omega)) /
+        max(vx, v_low)``, ``alpha_r = (l_r omega - vy) / max(vx, v_low)``. Above ``v_low`` this is
+        eq. (3) exactly, to the last bit; below it the tyres drive each axle's lateral velocity to
+        zero, which is the kinematic bicycle's rolling condition, so the model stays finite and
+        valid down to ``vx = 0`` and a standing car neither drifts nor yaws
+        (:func:`mpcbook.model.slip_angles`).
     """
 
     C_af: float = 156_000.0  # N/rad, Table I
@@ -62,6 +70,11 @@ class VehicleParams:
     m: float = 1919.0  # kg, Table I
     mu: float = 1.0  # friction coefficient (not in the paper)
     slip_linear: float = 0.1  # rad, the linear tyre's range (not in the paper)
+    v_low: float = 1.0  # m/s, the low-speed model's band (not in the paper)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.v_low, (int, float)) and math.isfinite(self.v_low) and self.v_low > 0):
+            raise ValueError(f"v_low: must be a finite speed > 0 m/s, got {self.v_low!r}")
 
     # Shorthands of eq. (12) (the LPV matrices): beta_f = 2 C_af / m, ...
     @property
@@ -139,7 +152,10 @@ class MPCParams:
     P : tuple of float
         Diagonal of the terminal weight P (Sec. IV: P = Q), entries >= 0.
     vx_min, vx_max : float
-        Bounds on the longitudinal speed, m/s (Table II: 1 and 100 m/s).
+        Bounds on the longitudinal speed, m/s (Table II: 1 and 100 m/s); ``vx_min >= 0``. With
+        ``vx_min = 0`` a plan may come to a stop (the low-speed model of
+        :attr:`VehicleParams.v_low` keeps eq. (3) finite there); a planned stop on a blocked road
+        sets it (:mod:`mpcbook.blockage`).
     vy_max : float
         Bound on ``|vy|``, m/s (Table II: 10 m/s).
     psi_max : float
@@ -397,7 +413,7 @@ _RULES: dict[str, Callable[[str, Any], Any]] = {
     "Q": _vector(6),
     "R": _vector(2, positive=True),
     "P": _vector(6),
-    "vx_min": _number(positive=True),
+    "vx_min": _number(nonnegative=True),
     "vx_max": _number(positive=True),
     "vy_max": _number(positive=True),
     "psi_max": _number(positive=True),

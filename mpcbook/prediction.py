@@ -69,7 +69,7 @@ import numpy as np
 
 from .arrays import namespace
 from .lpv import VX_FLOOR, assemble, discretize, lpv_entries
-from .model import rhs
+from .model import low_speed, rhs
 from .params import EMBEDDINGS, VehicleParams
 
 __all__ = [
@@ -115,7 +115,7 @@ class AffineModel:
 
 
 def _checked(states: Any, inputs: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Scheduled states (N, 6) and inputs (N, 2), finite, with a usable speed."""
+    """Scheduled states (N, 6) and inputs (N, 2), finite (every speed is usable: the low-speed model)."""
     Z = np.atleast_2d(np.asarray(states, dtype=float))
     U = np.atleast_2d(np.asarray(inputs, dtype=float))
     if Z.shape[-1] != 6 or U.shape[-1] != 2 or Z.shape[0] != U.shape[0]:
@@ -123,10 +123,6 @@ def _checked(states: Any, inputs: Any) -> tuple[np.ndarray, np.ndarray]:
                          f"{np.shape(states)} and {np.shape(inputs)}")
     if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(U))):
         raise ValueError("z_bar/u_bar: the scheduled state and input must be finite")
-    if np.any(np.abs(Z[:, 2]) < VX_FLOOR):
-        vx = float(Z[np.argmin(np.abs(Z[:, 2])), 2])
-        raise ValueError(f"z_bar[2] (vx): the scheduled speed must be >= {VX_FLOOR:g} m/s in magnitude, got "
-                         f"{vx:g} m/s (eq. 3 divides by vx; docs/paper-notes.md, one-over-vx)")
     return Z, U
 
 
@@ -146,7 +142,10 @@ def jacobian_entries(z: Any, u: Any, params: VehicleParams | None = None) -> tup
             + \gamma_r (l_r\omega - v_y))/v_x^2,
 
     the heading column :math:`\partial(\dot X, \dot Y)/\partial\psi = (-v_x\sin\psi - v_y\cos\psi,\
-    v_x\cos\psi - v_y\sin\psi)` and :math:`\partial \dot v_x/\partial v_y = \omega`.
+    v_x\cos\psi - v_y\sin\psi)` and :math:`\partial \dot v_x/\partial v_y = \omega`. Below
+    ``v_low`` (the low-speed model) they are the derivatives of its slip angles,
+    :math:`\partial\alpha_f/\partial v_x = \delta/v_{low}` and :math:`\partial\alpha_r/\partial v_x = 0`;
+    at ``v_x = v_low`` the derivative from above is taken.
     """
     P = params or _DEFAULT
     xp = namespace(z[2], z[4], u[0])
@@ -154,11 +153,15 @@ def jacobian_entries(z: Any, u: Any, params: VehicleParams | None = None) -> tup
     J, Ju = lpv_entries(vx, vy, delta, psi, P)  # eq. (12): every entry but the ones below
     c, s, cd = xp.cos(psi), xp.sin(psi), xp.cos(delta)
     front, rear = vy + P.l_f * om, P.l_r * om - vy  # alpha_f = delta - front / vx, alpha_r = rear / vx
+    D, k = low_speed(vx, P.v_low)  # vx and 1 above v_low (the low-speed model, mpcbook.model.slip_angles)
+    above = vx >= P.v_low
     J[(0, 4)], J[(1, 4)] = -vx * s - vy * c, vx * c - vy * s  # eq. (3a-b) in psi
     J[(2, 3)] = om  # eq. (3c) in vy
-    J[(3, 2)] = -om + (P.beta_f * cd * front - P.beta_r * rear) / vx**2  # eq. (3d) in vx
-    J[(5, 2)] = (P.gamma_f * front + P.gamma_r * rear) / vx**2  # eq. (3f) in vx
-    Ju[(3, 0)] = P.beta_f * (cd - (delta - front / vx) * xp.sin(delta))  # eq. (3d) in delta
+    J[(3, 2)] = -om + xp.where(above, (P.beta_f * cd * front - P.beta_r * rear) / D**2,
+                               P.beta_f * cd * delta / P.v_low)  # eq. (3d) in vx
+    J[(5, 2)] = xp.where(above, (P.gamma_f * front + P.gamma_r * rear) / D**2,
+                         P.gamma_f * delta / P.v_low)  # eq. (3f) in vx
+    Ju[(3, 0)] = P.beta_f * (cd * k - (delta * k - front / D) * xp.sin(delta))  # eq. (3d) in delta
     return J, Ju
 
 
@@ -168,7 +171,7 @@ def model_entries(embedding: str, z: Any, u: Any, anchor: Any = None,
 
     The one place the four prediction models are written. ``z`` and ``u`` are sequences of six and
     two values: numbers, arrays over the predicted steps, or CasADi symbols (:mod:`mpcbook.arrays`),
-    with ``vx != 0``; ``anchor`` is the secant's anchor heading (rad), ignored otherwise.
+    any finite ``vx``; ``anchor`` is the secant's anchor heading (rad), ignored otherwise.
 
     Returns
     -------
@@ -217,7 +220,7 @@ def jacobians(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[np.n
     Parameters
     ----------
     z : array_like, shape (6,) or (N, 6)
-        ``[X, Y, vx, vy, psi, omega]``; ``vx != 0``.
+        ``[X, Y, vx, vy, psi, omega]``.
     u : array_like, shape (2,) or (N, 2)
         ``[delta, a]``.
     params : VehicleParams, optional
@@ -244,7 +247,7 @@ def continuous_models(embedding: str, states: Any, inputs: Any, anchors: Any = N
     ----------
     embedding : {"paper", "sinc", "secant", "ltv"}
     states : array_like, shape (N, 6)
-        Scheduled states; ``vx`` must be non-zero (a controller clips it to ``vx_min``).
+        Scheduled states (a controller clips ``vx`` to ``vx_min``).
     inputs : array_like, shape (N, 2)
         Scheduled inputs (``delta`` is part of every schedule).
     anchors : array_like, shape (N,), optional

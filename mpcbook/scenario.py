@@ -89,6 +89,9 @@ class Scenario:
     lpvmpc_note : str or None
         The part of ``note`` that concerns the LPVMPC alone (its embedding); ``mpcbook simulate``
         prints it for LPVMPC runs only.
+    standing_steps : int
+        Samples the reference stands at its last point after it ends (a planned stop before a
+        blocked road, :mod:`mpcbook.blockage`); its last row then has zero speed and yaw rate.
     """
 
     name: str
@@ -105,16 +108,24 @@ class Scenario:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     note: str | None = None
     lpvmpc_note: str | None = None
+    standing_steps: int = 0
 
     @property
     def reference(self) -> np.ndarray:
-        """Kinematic reference of eq. (9)-(10), shape (n, 6)."""
-        return kinematic_reference(self.road_x, self.road_y, self.mpc.ts)
+        """Kinematic reference of eq. (9)-(10), shape (n, 6) (standing at its end after a planned stop)."""
+        return self._reference(self.mpc.ts)
+
+    def _reference(self, ts: float) -> np.ndarray:
+        ref = kinematic_reference(self.road_x, self.road_y, ts)
+        if self.standing_steps:
+            ref[-1, [2, 3, 5]] = 0.0  # the stopping point: the car stands there (the rows past the end repeat it)
+        return ref
 
     @property
     def max_steps(self) -> int:
-        """Largest number of steps the road allows (the last sample needs a reference row)."""
-        return len(self.road_x) - 1
+        """Largest number of steps the road allows (the last sample needs a reference row; after a planned
+        stop, the standing samples count too)."""
+        return len(self.road_x) - 1 + self.standing_steps
 
     @property
     def position_bounds(self) -> tuple[float, float, float, float]:
@@ -126,7 +137,7 @@ class Scenario:
     def control_problem(self, mpc: MPCParams | None = None) -> ControlProblem:
         """The :class:`ControlProblem` for the controllers (optionally other settings)."""
         mpc = mpc or self.mpc
-        ref = kinematic_reference(self.road_x, self.road_y, mpc.ts)
+        ref = self._reference(mpc.ts)
         bounds = mpc.position_bounds
         if bounds is None:
             bounds = road_band_box(self.road_x, self.road_y, self.width_right, self.width_left)
@@ -336,22 +347,32 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
             raise ScenarioError(src, "simulation.steps",
                                 f"must be <= {max_steps} (the road has {len(x)} points), got {steps}")
     note = None
+    standing = 0
     if mpc.brake_for_blockage and obstacles:
         from .blockage import plan_stop
 
-        nx, ny, block = plan_stop(x, y, kinematic_reference(x, y, mpc.ts), obstacles, width_right, width_left, mpc)
+        stop = "vx_min" not in ctrl  # a stop, unless the file sets the lowest speed itself
+        planned = mpc.with_(vx_min=0.0) if stop else mpc
+        nx, ny, block = plan_stop(x, y, kinematic_reference(x, y, mpc.ts), obstacles, width_right, width_left,
+                                  planned)
         if block is not None and len(nx) != len(x):
             j = obstacles.index(block.obstacle)
-            x, y = nx, ny
-            steps = min(steps, max(1, len(x) - mpc.horizon - 1))
             where = (f"where the car meets it, {block.arc_length:.1f} m along the road; it moves, and its centre "
                      f"comes closest at {block.closest_arc_length:.1f} m" if block.obstacle.moving
                      else f"at {block.arc_length:.1f} m along it")
+            gap = block.obstacle.radius + mpc.safety_margin + 1.5
+            if stop:
+                mpc, standing = planned, len(x) - len(nx)
+                plan = (f"the reference brakes to a stop {gap:.1f} m before its centre and stands there to the end "
+                        f"of the run (vx_min = 0 for this run; the low-speed model describes a standing car)")
+            else:
+                steps = min(steps, max(1, len(nx) - mpc.horizon - 1))
+                plan = (f"the reference brakes to vx_min = {mpc.vx_min:g} m/s and ends {gap:.1f} m before its "
+                        f"centre")
+            x, y = nx, ny
             note = (f"obstacle[{j}] blocks the whole road (free gaps {block.gaps[0]:.2f} m left, "
-                    f"{block.gaps[1]:.2f} m right) {where}: the reference brakes "
-                    f"to {mpc.vx_min:g} m/s and ends {block.obstacle.radius + mpc.safety_margin + 1.5:.1f} m "
-                    f"before its centre; the run has {steps} steps (brake_for_blockage = false keeps the paper's "
-                    "behaviour)")
+                    f"{block.gaps[1]:.2f} m right) {where}: {plan}; the run has {steps} steps "
+                    "(brake_for_blockage = false keeps the paper's behaviour)")
     if "path_margin" not in ctrl:
         # scenario files default to the LPVMPC's in-sample path margin (the NMPC's sampling margin is
         # on by default too): without it the LPVMPC rides the tangent rows at the samples and the
@@ -364,7 +385,8 @@ def parse_scenario(data: dict, source: str, base_dir: Path | None = None) -> Sce
             note = f"{note}; also {embedding_note}" if note else embedding_note
     return Scenario(name=name, description=description, source=src, road_x=x, road_y=y,
                     width_right=width_right, width_left=width_left, obstacles=tuple(obstacles),
-                    initial_state=z0, mpc=mpc, steps=steps, note=note, lpvmpc_note=embedding_note)
+                    initial_state=z0, mpc=mpc, steps=steps, note=note, lpvmpc_note=embedding_note,
+                    standing_steps=standing)
 
 
 def _resolve_auto_embedding(mpc: MPCParams, z0: np.ndarray, reference: np.ndarray) -> tuple[MPCParams, str | None]:

@@ -18,8 +18,11 @@ Nothing is lost: a controller that raises is recorded as ``solver_error`` with a
 rate-limited input; Ctrl-C stops the loop after the current step (a second Ctrl-C at
 once) and the result keeps the completed steps with ``interrupted = True`` (the loop
 installs its own SIGINT handler because a signal that arrives inside a native solver can
-otherwise be swallowed there); a plant that leaves the model's domain (``vx`` near 0, where
-eq. (3) divides by zero) ends the run early with the reason in ``terminated``.
+otherwise be swallowed there); a plant that leaves the model's domain (a state that is not
+finite, speeds or yaw rates beyond their bounds, the car rolling backwards) ends the run early
+with the reason in ``terminated``. Standing still is inside the domain: the low-speed model
+(:func:`mpcbook.model.slip_angles`) and the plant's brakes (:func:`mpcbook.model.plant_dynamics`)
+describe a car that stops.
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ from .params import MPCParams
 __all__ = ["SimulationResult", "ResultError", "run_closed_loop", "simulate", "load_result", "VX_PLANT_MIN",
            "divergence"]
 
-#: Below this speed (m/s) the plant stops: the tyre slip of eq. (3) divides by ``vx``.
-VX_PLANT_MIN = 0.1
+#: Below this speed (m/s) the run ends: the car would be rolling backwards, which the model does not
+#: describe (its brakes hold a standing car, :func:`mpcbook.model.plant_dynamics`).
+VX_PLANT_MIN = -0.1
 #: Steps between two checkpoints of the partial ``result.json``, at least.
 CHECKPOINT_EVERY = 50
 #: A checkpoint waits this many times as long as the previous one took to write (its cost stays below 5%).
@@ -285,8 +289,8 @@ def divergence(z: np.ndarray, z_next: np.ndarray, mpc: MPCParams) -> str | None:
     """Why the plant's state ``z_next``, one sample after ``z``, is outside its physical range; ``None`` if it is not.
 
     The run ends there (``SimulationResult.terminated``, ``"step k: <reason>"``): a state that is not
-    finite, a speed ``vx`` above ``mpc.vx_max`` or below :data:`VX_PLANT_MIN` (eq. (3) divides by
-    ``vx``), or a yaw rate ``|omega|`` above ``mpc.omega_max``. The reason gives the last valid
+    finite, a speed ``vx`` above ``mpc.vx_max`` or below :data:`VX_PLANT_MIN` (rolling backwards),
+    or a yaw rate ``|omega|`` above ``mpc.omega_max``. The reason gives the last valid
     state's figure beside the diverged one (a state that explodes within one sample is the
     integration leaving the model, not the car).
 
@@ -300,8 +304,8 @@ def divergence(z: np.ndarray, z_next: np.ndarray, mpc: MPCParams) -> str | None:
     if not np.all(np.isfinite(z_next)):
         return f"plant diverged: the state is no longer finite (vx was {_num(z[2])} m/s)"
     if z_next[2] < VX_PLANT_MIN:
-        return (f"plant speed vx fell from {_num(z[2])} to {_num(z_next[2])} m/s (< {VX_PLANT_MIN}) in one sample;"
-                " eq. (3) is singular at vx = 0, the run stops here")
+        return (f"plant speed vx fell from {_num(z[2])} to {_num(z_next[2])} m/s (< {VX_PLANT_MIN}) in one sample:"
+                " the car would roll backwards, which the model does not describe; the run stops here")
     if z_next[2] > mpc.vx_max:
         return f"plant diverged: vx rose from {_num(z[2])} to {_num(z_next[2])} m/s (> vx_max = {_num(mpc.vx_max)})"
     if abs(z_next[5]) > mpc.omega_max:

@@ -55,9 +55,48 @@ def test_shapes_and_input_order():
     assert B_c[5, 0] == pytest.approx(2 * p.l_f * p.C_af / p.I_z)  # and omega_dot
 
 
-def test_zero_speed_is_rejected():
-    with pytest.raises(ValueError, match="vx"):
-        continuous_matrices([0.0, 0.0, 0.0, 0.0])
+@pytest.mark.parametrize("vx", [0.0, 0.3, 0.999])
+def test_below_v_low_the_embedding_stays_exact_and_finite(vx):
+    """The low-speed model: eq. (12)'s identity holds below v_low too, at vx = 0 included, with every
+    1/vx taken against v_low and the steering scaled by vx / v_low (written out here)."""
+    rng = np.random.default_rng(7)
+    P = VehicleParams()
+    for _ in range(20):
+        z = np.array([*rng.uniform(-5, 5, 2), vx, *rng.uniform(-0.5, 0.5, 3)])
+        u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-6, 2)])
+        A_c, B_c = continuous_matrices(scheduling(z, u))
+        assert np.all(np.isfinite(A_c)) and np.all(np.isfinite(B_c))
+        np.testing.assert_allclose(A_c @ z + B_c @ u, dynamics(z, u), rtol=1e-13, atol=1e-12)
+        af = (vx * u[0] - (z[3] + P.l_f * z[5])) / P.v_low
+        ar = (P.l_r * z[5] - z[3]) / P.v_low
+        assert slip_angles(z, u) == pytest.approx((af, ar), rel=1e-13, abs=1e-15)
+    assert continuous_matrices([0.0, 0.0, 0.3, 0.0])[1][[3, 5], 0] == pytest.approx([0.0, 0.0], abs=0)
+
+
+def test_a_standing_car_neither_drifts_nor_yaws_and_a_slow_one_rolls_kinematically():
+    """At vx = 0 with the wheels turned, no tyre force; at 0.5 m/s the lateral states settle on the kinematic
+    bicycle's yaw rate vx delta / (l_f + l_r) and vy = l_r omega (small angles)."""
+    P = VehicleParams()
+    z = np.array([0.0, 0.0, 0.0, 0.0, 0.3, 0.0])
+    assert np.array_equal(dynamics(z, np.array([0.4, 0.0])), np.zeros(6))
+    delta, v = 0.05, 0.5
+    z = plant_step(np.array([0.0, 0.0, v, 0.0, 0.0, 0.0]), np.array([delta, 0.0]), 0.5)
+    omega_kin = v * delta / (P.l_f + P.l_r)
+    assert z[5] == pytest.approx(omega_kin, rel=2e-3) and z[3] == pytest.approx(P.l_r * z[5], rel=2e-2)
+
+
+def test_above_v_low_the_model_is_the_papers_to_the_last_bit():
+    """slip_angles, eq. (3) and eq. (12) against the paper's formulas written out, with ==, for vx >= v_low."""
+    rng = np.random.default_rng(3)
+    P = VehicleParams()
+    for vx in [1.0, *rng.uniform(1.0, 40.0, 50)]:
+        vy, om, delta = rng.uniform(-1, 1, 3)
+        z, u = np.array([0.0, 0.0, vx, vy, 0.2, om]), np.array([delta, 0.5])
+        assert slip_angles(z, u) == (delta - (vy + P.l_f * om) / vx, (P.l_r * om - vy) / vx)
+        A_c, B_c = continuous_matrices([vx, vy, delta, 0.2])
+        cd = math.cos(delta)
+        assert A_c[3, 3] == -(P.beta_f * cd + P.beta_r) / vx and A_c[5, 5] == -(P.gamma_f * P.l_f + P.gamma_r * P.l_r) / vx
+        assert B_c[3, 0] == P.beta_f * cd and B_c[5, 0] == P.gamma_f
 
 
 def test_casadi_and_numpy_agree_and_jacobian_matches_finite_differences():
@@ -160,11 +199,16 @@ def test_lateral_stiffness_bounds_the_lateral_block_of_eq_12(params, vx):
     assert bound >= np.abs(block).sum() * (1 - 1e-12)
     assert bound >= np.max(np.abs(np.linalg.eigvals(block)))
     assert bound <= np.abs(block).sum() + 2 * abs(params.beta_f * params.l_f - params.beta_r * params.l_r) / vx + 1e-9
-    assert lateral_stiffness(-vx, params) == bound  # the magnitude of the speed counts
 
 
-def test_lateral_stiffness_at_standstill_uses_a_floor():
-    assert lateral_stiffness(0.0) == lateral_stiffness(1e-3) and math.isfinite(lateral_stiffness(0.0))
+@pytest.mark.parametrize("vx", [-3.0, -0.2, 0.0, 0.4, 0.999])
+def test_lateral_stiffness_bounds_the_low_speed_models_block(vx):
+    """Below v_low (and for a car rolling backwards) the block is the low-speed model's: still bounded."""
+    A_c, _ = continuous_matrices([vx, 0.0, 0.0, 0.0])
+    block = A_c[np.ix_([3, 5], [3, 5])]
+    bound = lateral_stiffness(vx)
+    assert math.isfinite(bound) and bound >= np.abs(block).sum() * (1 - 1e-12)
+    assert bound >= np.max(np.abs(np.linalg.eigvals(block)))
 
 
 @pytest.mark.parametrize("vx, ts", [(0.2, 0.05), (1.0, 0.05), (5.0, 0.05), (14.0, 0.05), (30.0, 0.05), (30.0, 0.002)])
@@ -186,16 +230,18 @@ def test_scheduling_of_one_state_and_of_a_batch():
     assert scheduling(z.tolist(), u.tolist()).tolist() == [3.0, 4.0, 7.0, 5.0]
 
 
-@pytest.mark.parametrize("vx", [0.0, float("nan"), float("inf")])
+@pytest.mark.parametrize("vx", [float("nan"), float("inf")])
 def test_unusable_scheduled_speed_is_named(vx):
-    message = r"^p\[0\] \(vx\): the scheduled speed must be finite and non-zero, got (0|nan|inf) m/s$"
+    message = r"^p\[0\] \(vx\): the scheduled speed must be finite, got (nan|inf) m/s$"
     with pytest.raises(ValueError, match=message):
         continuous_matrices([vx, 0.0, 0.0, 0.0])
 
 
 def test_negative_speed_is_a_valid_schedule_and_the_parameters_are_used():
     A_c, _ = continuous_matrices([-5.0, 0.0, 0.0, 0.0])
-    assert A_c[3, 3] > 0  # the lateral damping changes sign with vx (eq. 12 divides by vx)
+    A_0, _ = continuous_matrices([0.0, 0.0, 0.0, 0.0])
+    # the low-speed model takes the slip against v_low: the lateral damping keeps its sign
+    assert A_c[3, 3] == A_0[3, 3] == -(VehicleParams().beta_f + VehicleParams().beta_r) / VehicleParams().v_low
     light = VehicleParams(m=1000.0)
     _, B_light = continuous_matrices([10.0, 0.0, 0.2, 0.0], light)
     assert B_light[3, 0] == pytest.approx(2 * light.C_af / 1000.0 * math.cos(0.2), rel=1e-15)
@@ -227,8 +273,9 @@ def _eq3_by_hand(z, u, P):
     """Eq. (3) written out again, independently of mpcbook.model, for any vehicle."""
     X, Y, vx, vy, psi, om = z
     delta, a = u
-    Fyf = P.C_af * (delta - (vy + P.l_f * om) / vx)
-    Fyr = P.C_ar * (P.l_r * om - vy) / vx
+    D = max(vx, P.v_low)  # the low-speed model below v_low
+    Fyf = P.C_af * (vx * delta - (vy + P.l_f * om)) / D
+    Fyr = P.C_ar * (P.l_r * om - vy) / D
     return np.array([vx * math.cos(psi) - vy * math.sin(psi), vx * math.sin(psi) + vy * math.cos(psi),
                      om * vy + a, -om * vx + 2 / P.m * (Fyf * math.cos(delta) + Fyr), om,
                      2 / P.I_z * (P.l_f * Fyf - P.l_r * Fyr)])

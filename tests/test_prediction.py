@@ -160,20 +160,20 @@ def test_prediction_models_stack_and_clip_the_speed():
 @pytest.mark.parametrize("call, match", [
     (lambda: continuous_model("tangent", np.ones(6), np.zeros(2)), "embedding: must be one of"),
     (lambda: continuous_model("secant", np.ones(6), np.zeros(2)), "psi_anchor"),
-    (lambda: continuous_model("ltv", np.zeros(6), np.zeros(2)), r"z_bar\[2\] \(vx\)"),
     (lambda: continuous_model("paper", np.full(6, np.nan), np.zeros(2)), "must be finite"),
     (lambda: continuous_model("paper", np.ones(5), np.zeros(2)), "rows of 6 states and 2 inputs"),
     (lambda: discrete_model("paper", np.ones(6), np.zeros(2), 0.0), "ts: must be"),
     (lambda: discrete_model("paper", np.ones(6), np.zeros(2), 0.05, method="rk4"), "method: must be one of"),
-    (lambda: continuous_matrices([0.0, 0.0, 0.0, 0.0]), r"p\[0\] \(vx\)"),
+    (lambda: continuous_matrices([np.nan, 0.0, 0.0, 0.0]), r"p\[0\] \(vx\)"),
 ])
 def test_bad_input_gets_a_clear_error(call, match):
     with pytest.raises(ValueError, match=match):
         call()
 
 
-def test_jacobians_match_finite_differences_at_low_speed():
-    z = np.array([0.0, 0.0, 1.2, -0.4, 2.5, 0.8])
+@pytest.mark.parametrize("vx", [1.2, 0.6, 0.0])  # above v_low, and the low-speed model below it
+def test_jacobians_match_finite_differences_at_low_speed(vx):
+    z = np.array([0.0, 0.0, vx, -0.4, 2.5, 0.8])
     u = np.array([-0.3, 1.0])
     J, Ju = jacobians(z, u)
     h = 1e-6

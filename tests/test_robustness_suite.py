@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from mpcbook.controllers import make_controller
-from mpcbook.model import dynamics
+from mpcbook.model import plant_dynamics
 from mpcbook.scenario import load_scenario, parse_scenario
 from mpcbook.simulate import run_closed_loop
 
@@ -85,7 +85,7 @@ def _path_clearance_by_ode(states, inputs, ts, ob):
     """Distance from the obstacle centre to the plant path minus its radius, m, re-integrated densely."""
     best = np.hypot(*(states[0, :2] - ob.center))
     for k, u in enumerate(inputs):
-        sol = solve_ivp(lambda t, x, u=u: dynamics(x, u), (0, ts), states[k], method="DOP853", rtol=1e-10,
+        sol = solve_ivp(lambda t, x, u=u: plant_dynamics(x, u), (0, ts), states[k], method="DOP853", rtol=1e-10,
                         atol=1e-10, dense_output=True)
         grid = np.linspace(0, ts, 101)
         xy = sol.sol(grid).T[:, :2]
@@ -100,14 +100,24 @@ def _path_clearance_by_ode(states, inputs, ts, ob):
 
 
 @pytest.mark.slow
-def test_blocked_road_with_braking_plan_stops_before_the_obstacle():
+@pytest.mark.parametrize("controller", ["lpvmpc", "nmpc"])
+def test_blocked_road_with_braking_plan_stops_before_the_obstacle_and_stands(controller):
+    """Every requested step runs; the car brakes from 13 m/s to a stop before the disc and stands there."""
     sc = load_scenario(SUITE / "blocked-road.toml")
-    for controller in ("lpvmpc", "nmpc"):
-        res = _run(sc, controller)
-        s = res.summary
-        assert not s["collision"] and s["min_clearance_m"] >= 1.0
-        assert s["failures"] == 0 and s["max_road_violation_m"] <= 1e-3
-        assert res.states[-1, 2] < 3.0  # slowed from 13 m/s to creeping speed
+    res = _run(sc, controller)
+    s = res.summary
+    assert len(res.inputs) == s["steps"] == sc.steps and not res.terminated
+    assert not s["collision"] and s["min_clearance_m"] >= 1.0
+    ob = sc.obstacles[0]
+    assert _path_clearance_by_ode(res.states, res.inputs, sc.mpc.ts, ob) == pytest.approx(s["min_clearance_m"],
+                                                                                         abs=1e-4)
+    assert s["failures"] == 0 and s["max_road_violation_m"] <= 1e-3
+    vx = res.states[:, 2]
+    assert vx[-1] < 0.3 and vx.min() >= 0.0
+    standing = vx < 0.3
+    first = int(np.argmax(standing))
+    assert np.all(standing[first:]) and sc.steps - first >= 10  # it stays stopped for the rest of the run
+    assert np.hypot(*(res.states[-1, :2] - res.states[first, :2])) < 0.3  # and stands, before the disc
 
 
 obstacles = st.lists(st.tuples(st.floats(15.0, 45.0), st.floats(-3.0, 3.0), st.floats(0.2, 2.5)),

@@ -269,17 +269,19 @@ def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
     assert d["solve_time_s"][1] == res.solve_time_s[1]
 
 
-def test_plant_leaving_its_domain_ends_the_run_without_nan(tmp_path):
+def test_a_braking_car_stops_and_stands_without_nan(tmp_path):
+    """Braking through vx = 0: the low-speed model and the plant's brakes hold the car; every step runs."""
     problem = _problem()
     res = run_closed_loop(problem, PurePursuit(problem, brake=True), np.array([0, 0, 3.0, 0, 0, 0]), 60)
-    K = res.summary["steps"]
-    assert res.terminated.startswith(f"step {K}: plant speed vx fell from ") and "m/s (< 0.1)" in res.terminated
-    assert K < 60 and len(res.inputs) == len(res.status) == len(res.plans) == len(res.infos) == K
-    assert np.all(np.isfinite(res.states)) and np.all(res.states[:, 2] >= 0.1)
+    assert res.terminated is None and res.summary["steps"] == len(res.inputs) == 60
+    vx = res.states[:, 2]
+    assert np.all(np.isfinite(res.states)) and vx.min() >= 0.0 and vx[-1] < 1e-3
+    assert np.all(res.inputs[-10:, 1] < 0)  # still braking, and the car does not roll backwards
+    stopped = int(np.argmax(vx < 1e-3))
+    assert np.abs(res.states[stopped:, [0, 1, 4]] - res.states[stopped]).max() < 1e-3  # it stands
+    assert np.abs(res.states[stopped:, [3, 5]]).max() < 1e-3  # no drift, no yaw
     text = res.to_json(tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
-    d = json.loads(text)
-    assert d["terminated"] == res.terminated and len(d["states"]) == K + 1 and len(d["inputs"]) == K
 
 
 class Chatty(PurePursuit):
@@ -435,11 +437,13 @@ def test_compiled_integrator_gives_the_numbers_of_the_unrolled_one(monkeypatch, 
 
 
 @pytest.mark.parametrize("case, words", [
-    ("nan", "no longer finite"), ("fast", "vx rose from"), ("yaw", "|omega| rose from")])
+    ("nan", "no longer finite"), ("fast", "vx rose from"), ("yaw", "|omega| rose from"),
+    ("backwards", "would roll backwards")])
 def test_divergence_ends_the_run_naming_reason_and_step(tmp_path, case, words):
     """A plant state beyond its range ends the run at that step; the summary says so first; result.json is written."""
     problem = _problem()
-    mpc = {"nan": MPCParams(), "fast": MPCParams(vx_max=11.0), "yaw": MPCParams(omega_max=0.08)}[case]
+    mpc = {"nan": MPCParams(), "fast": MPCParams(vx_max=11.0), "yaw": MPCParams(omega_max=0.08),
+           "backwards": MPCParams()}[case]
     problem = dataclasses.replace(problem, mpc=mpc)
     from mpcbook.model import plant_step
 
@@ -447,6 +451,8 @@ def test_divergence_ends_the_run_naming_reason_and_step(tmp_path, case, words):
         z_next = plant_step(z, u, ts, params)
         if case == "nan" and z[0] > 20.0:
             z_next[3] = np.nan
+        if case == "backwards" and z[0] > 20.0:
+            z_next[2] = -0.5
         return z_next
 
     ckpt = tmp_path / "result.json"

@@ -169,8 +169,8 @@ def prediction_substeps(vx_min: float, ts: float, params=None, h_lambda: float =
 
     The lateral eigenvalues of eq. (3) are real, negative and grow like ``1 / vx``
     (about -459 and -277 1/s at 1 m/s with Table I), so the lowest admissible speed
-    is the worst case. The eigenvalues are those of ``A_c(p)`` of eq. (12) at
-    ``p = (vx_min, 0, 0, 0)``; requiring ``h |lambda| <= h_lambda`` with ``h = ts / n``
+    is the worst case (below ``v_low`` the low-speed model's stay those at ``v_low``). The
+    eigenvalues are those of ``A_c(p)`` of eq. (12) at ``p = (vx_min, 0, 0, 0)``; requiring ``h |lambda| <= h_lambda`` with ``h = ts / n``
     keeps RK4 inside its stability interval (``|h lambda| < 2.785`` on the real axis;
     at ``h lambda = -2`` the amplification is 1/3).
 
@@ -449,7 +449,7 @@ class NMPC:
             self._subject_to(opti, "obstacles", ca.vertcat(*rows) >= 0, rows=per_step)
 
         # optional path constraint: the slip-angle bound (not in the paper), |alpha| <= slip_limit, smooth in the
-        # plan once vx >= vx_min > 0: the front axle at (z_i, u_i), i = 0..N-1 (the applied input included), the
+        # plan (at every speed: the low-speed model below v_low): the front axle at (z_i, u_i), i = 0..N-1 (the applied input included), the
         # rear at z_i, i = 1..N (its slip at z_0 is the measured state's, beyond the plan's reach)
         if mpc.slip_limit > 0.0:
             before, after, u_rows = ([V[r, cols] for r in range(V.shape[0])]
@@ -681,8 +681,6 @@ def _validate(problem: ControlProblem) -> None:
         raise ValueError(f"discretization: must be 'euler' or 'zoh', got {mpc.discretization!r}")
     if mpc.heading_bound not in ("absolute", "relative"):
         raise ValueError(f"heading_bound: must be 'absolute' or 'relative', got {mpc.heading_bound!r}")
-    if not mpc.vx_min > 0:
-        raise ValueError(f"vx_min: must be > 0 (eq. 3 divides by vx), got {mpc.vx_min}")
     if not (problem.width_right > 0 and problem.width_left > 0):
         raise ValueError("width_right/width_left: road widths must be > 0")
     if any(not ob.radius > 0 for ob in problem.obstacles):

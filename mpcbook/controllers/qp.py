@@ -109,6 +109,8 @@ class QPLayout:
         ``L`` of the slip bound, rad; 0 means no slip rows.
     l_f, l_r : float
         The axle distances of the slip angles, m (Table I).
+    v_low : float
+        The low-speed model's band, m/s (:attr:`mpcbook.params.VehicleParams.v_low`).
     """
 
     horizon: int
@@ -132,6 +134,7 @@ class QPLayout:
     slip_limit: float = 0.0
     l_f: float = 1.04
     l_r: float = 1.4
+    v_low: float = 1.0
 
     @classmethod
     def from_problem(cls, problem: ControlProblem) -> QPLayout:
@@ -150,12 +153,20 @@ class QPLayout:
             input_lower=mpc.input_lower, input_upper=mpc.input_upper, input_rate=mpc.input_rate,
             trust_region=mpc.trust_region, trust_speed=mpc.trust_region_speed,
             trust_soft=mpc.trust_region_mode == "soft", trust_weight=mpc.trust_region_weight,
-            slip_limit=mpc.slip_limit, l_f=problem.vehicle.l_f, l_r=problem.vehicle.l_r)
+            slip_limit=mpc.slip_limit, l_f=problem.vehicle.l_f, l_r=problem.vehicle.l_r,
+            v_low=problem.vehicle.v_low)
 
     @property
     def has_trust_region(self) -> bool:
         """Whether Problem 2 carries the scheduling trust region."""
         return self.trust_region > 0.0
+
+    @property
+    def slip_floor(self) -> float:
+        """The least speed the slip rows divide by, m/s: ``vx_min``, and at least ``v_low`` (the low-speed
+        model, :func:`mpcbook.model.slip_angles`; below ``v_low`` the rows keep the full ``delta``, an
+        approximation of that model's ``delta vx / v_low`` that only a plan coming to a stop meets)."""
+        return max(float(self.motion_lower[0]), self.v_low)
 
     @property
     def has_slip_limit(self) -> bool:

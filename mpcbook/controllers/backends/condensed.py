@@ -242,7 +242,7 @@ class CondensedQP:
                 add(G_tr, centre - radius, centre + radius)
         # slip bound (qp.py): front at stages 0..N-1 on (vy_i, omega_i, delta_i), rear at states 1..N
         if L.has_slip_limit:
-            inv_v = 1.0 / slip_speeds(q["trust_states"], float(L.motion_lower[0]), ca.fmax)
+            inv_v = 1.0 / slip_speeds(q["trust_states"], L.slip_floor, ca.fmax)
             for i in range(N):
                 steer = ca.SX(1, self.nu)
                 steer[0, 2 * i] = 1.0

@@ -238,7 +238,7 @@ class CvxpyBackend:
             values["z_bar"] = qp.trust_states[:N].T
             values["delta_bar"] = qp.trust_inputs
         if "inv_v_bar" in self.params:
-            values["inv_v_bar"] = 1.0 / slip_speeds(qp.trust_states, self.layout.motion_lower[0])
+            values["inv_v_bar"] = 1.0 / slip_speeds(qp.trust_states, self.layout.slip_floor)
         return values
 
     def set_parameters(self, qp: StageQP) -> None:

@@ -216,7 +216,7 @@ class SparseQP:
         if L.n_obs:
             self._put("obs", np.stack([qp.obs_a, qp.obs_b], axis=-1))
         if L.has_slip_limit:
-            inv_v = 1.0 / slip_speeds(qp.trust_states, L.motion_lower[0])
+            inv_v = 1.0 / slip_speeds(qp.trust_states, L.slip_floor)
             self._put("slip_front_z", np.outer(inv_v[:N], [-1.0, -L.l_f]))
             self._put("slip_rear", np.outer(inv_v[1:], [-1.0, L.l_r]))
         Ax = np.empty_like(self._values)

@@ -95,7 +95,8 @@ def test_above_v_low_the_model_is_the_papers_to_the_last_bit():
         assert slip_angles(z, u) == (delta - (vy + P.l_f * om) / vx, (P.l_r * om - vy) / vx)
         A_c, B_c = continuous_matrices([vx, vy, delta, 0.2])
         cd = math.cos(delta)
-        assert A_c[3, 3] == -(P.beta_f * cd + P.beta_r) / vx and A_c[5, 5] == -(P.gamma_f * P.l_f + P.gamma_r * P.l_r) / vx
+        assert A_c[3, 3] == -(P.beta_f * cd + P.beta_r) / vx
+        assert A_c[5, 5] == -(P.gamma_f * P.l_f + P.gamma_r * P.l_r) / vx
         assert B_c[3, 0] == P.beta_f * cd and B_c[5, 0] == P.gamma_f
 
 

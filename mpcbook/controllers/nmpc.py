@@ -169,10 +169,10 @@ def prediction_substeps(vx_min: float, ts: float, params=None, h_lambda: float =
 
     The lateral eigenvalues of eq. (3) are real, negative and grow like ``1 / vx``
     (about -459 and -277 1/s at 1 m/s with Table I), so the lowest admissible speed
-    is the worst case (below ``v_low`` the low-speed model's stay those at ``v_low``). The
-    eigenvalues are those of ``A_c(p)`` of eq. (12) at ``p = (vx_min, 0, 0, 0)``; requiring ``h |lambda| <= h_lambda`` with ``h = ts / n``
-    keeps RK4 inside its stability interval (``|h lambda| < 2.785`` on the real axis;
-    at ``h lambda = -2`` the amplification is 1/3).
+    is the worst case (below ``v_low`` the low-speed model's stay those at ``v_low``).
+    The eigenvalues are those of ``A_c(p)`` of eq. (12) at ``p = (vx_min, 0, 0, 0)``;
+    requiring ``h |lambda| <= h_lambda`` with ``h = ts / n`` keeps RK4 inside its stability
+    interval (``|h lambda| < 2.785`` on the real axis; at ``h lambda = -2`` the amplification is 1/3).
 
     Parameters
     ----------
@@ -448,9 +448,9 @@ class NMPC:
             per_step = M * (2 if mpc.sampling_margin else 1)
             self._subject_to(opti, "obstacles", ca.vertcat(*rows) >= 0, rows=per_step)
 
-        # optional path constraint: the slip-angle bound (not in the paper), |alpha| <= slip_limit, smooth in the
-        # plan (at every speed: the low-speed model below v_low): the front axle at (z_i, u_i), i = 0..N-1 (the applied input included), the
-        # rear at z_i, i = 1..N (its slip at z_0 is the measured state's, beyond the plan's reach)
+        # optional path constraint: the slip-angle bound (not in the paper), |alpha| <= slip_limit, smooth in
+        # the plan (at every speed: the low-speed model below v_low): the front axle at (z_i, u_i),
+        # i = 0..N-1 (the applied input included), the rear at z_i, i = 1..N (its slip at z_0 is the measured state's, beyond the plan's reach)
         if mpc.slip_limit > 0.0:
             before, after, u_rows = ([V[r, cols] for r in range(V.shape[0])]
                                      for V, cols in ((Z, slice(0, N)), (Z, slice(1, N + 1)), (U, slice(0, N))))

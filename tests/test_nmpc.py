@@ -483,7 +483,7 @@ def test_push_to_free_side_moves_only_wrong_points_to_the_middle_of_the_gap():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"vx_min": 0.0}, "^vx_min: must be > 0"),
+    ({"vx_min": -1.0}, "^vx_min: must be >= 0, got -1$"),
     ({"discretization": "rk45"}, "^discretization: must be one of 'euler', 'zoh', got 'rk45'$"),
     ({"heading_bound": "sideways"}, "^heading_bound: must be one of 'absolute', 'relative', got 'sideways'$"),
     ({"horizon": 0}, "^horizon: must be an integer >= 1, got 0$"),

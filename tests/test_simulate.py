@@ -278,8 +278,8 @@ def test_a_braking_car_stops_and_stands_without_nan(tmp_path):
     assert np.all(np.isfinite(res.states)) and vx.min() >= 0.0 and vx[-1] < 1e-3
     assert np.all(res.inputs[-10:, 1] < 0)  # still braking, and the car does not roll backwards
     stopped = int(np.argmax(vx < 1e-3))
-    assert np.abs(res.states[stopped:, [0, 1, 4]] - res.states[stopped]).max() < 1e-3  # it stands
-    assert np.abs(res.states[stopped:, [3, 5]]).max() < 1e-3  # no drift, no yaw
+    assert np.abs(res.states[stopped:][:, [0, 1, 4]] - res.states[stopped, [0, 1, 4]]).max() < 1e-3  # it stands
+    assert np.abs(res.states[stopped:][:, [3, 5]]).max() < 1e-3  # no drift, no yaw
     text = res.to_json(tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
 

@@ -450,7 +450,8 @@ class NMPC:
 
         # optional path constraint: the slip-angle bound (not in the paper), |alpha| <= slip_limit, smooth in
         # the plan (at every speed: the low-speed model below v_low): the front axle at (z_i, u_i),
-        # i = 0..N-1 (the applied input included), the rear at z_i, i = 1..N (its slip at z_0 is the measured state's, beyond the plan's reach)
+        # i = 0..N-1 (the applied input included), the rear at z_i, i = 1..N (its slip at z_0 is the
+        # measured state's, beyond the plan's reach)
         if mpc.slip_limit > 0.0:
             before, after, u_rows = ([V[r, cols] for r in range(V.shape[0])]
                                      for V, cols in ((Z, slice(0, N)), (Z, slice(1, N + 1)), (U, slice(0, N))))

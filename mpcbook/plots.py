@@ -7,8 +7,8 @@ Two layers:
   :func:`solve_times` and :func:`overview` (what ``SimulationResult.plot()`` and ``mpcbook plot``
   draw);
 * the paper's figures from plain data (label -> result mappings, a reference, the road widths):
-  :func:`fig_paths`, :func:`fig_inputs`, :func:`fig_tangent_construction`, :func:`fig_solve_times`,
-  :func:`animate_overtaking`.
+  :func:`fig_paths`, :func:`fig_inputs`, :func:`fig_tyre_usage`, :func:`fig_tangent_construction`,
+  :func:`fig_solve_times`, :func:`animate_overtaking`.
 
 Every function returns a ``Figure`` with labelled axes and units; nothing here runs a controller,
 and importing this module selects no matplotlib backend (the command line picks a file backend
@@ -31,9 +31,11 @@ from matplotlib.patches import Circle
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from .constraints import Obstacle, tangent_halfspace
+from .metrics import GRAVITY, tyre_usage
+from .params import VehicleParams
 
 __all__ = ["paths", "inputs", "solve_times", "overview", "save_figures", "named_runs", "road_edges", "draw_road",
-           "draw_obstacles", "ghost_times", "fig_paths", "fig_inputs", "fig_tangent_construction",
+           "draw_obstacles", "ghost_times", "fig_paths", "fig_inputs", "fig_tyre_usage", "fig_tangent_construction",
            "fig_solve_times", "animate_overtaking", "first_window_inside"]
 
 #: Sample time drawn on the step-time axes, s (Table II).
@@ -262,6 +264,53 @@ def fig_inputs(results: Any, which: str, bounds: tuple[float, float] | None = No
     fig, ax = plt.subplots(figsize=(7.0, 3.4))
     _draw_input(ax, list(_runs(results)), which, bounds)
     ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def fig_tyre_usage(results: Any, params: VehicleParams | None = None, title: str = ""):
+    """Front and rear slip angles (deg) and lateral acceleration (m/s^2) of runs over time, with the tyre's limits.
+
+    The figures of :func:`mpcbook.metrics.tyre_usage` at each sample under the step's input, the same
+    numbers ``summary.model_validity`` takes its maxima of; dotted lines at the linear range of the tyre
+    (``VehicleParams.slip_linear``) and at the friction limit ``mu g`` (``VehicleParams.mu``).
+
+    Parameters
+    ----------
+    results : mapping or sequence
+        As :func:`fig_paths`.
+    params : VehicleParams, optional
+        The car the runs drove (Table I when ``None``).
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three axes sharing the time axis; in each, one line per run (in the order of the runs) before
+        the limit lines.
+    """
+    p = params or VehicleParams()
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.2), sharex=True)
+    keys = ("slip_front_rad", "slip_rear_rad", "lateral_accel_mps2")
+    for label, res, S, U, color in _runs(results):
+        use = tyre_usage(S, U, p)
+        t = np.arange(len(U)) * res["ts"]
+        for ax, key in zip(axes, keys, strict=True):
+            scale = 180.0 / math.pi if key.endswith("_rad") else 1.0
+            ax.plot(t, use[key] * scale, color=color, lw=1.3, label=label)
+    slip_deg, friction = math.degrees(p.slip_linear), p.mu * GRAVITY
+    linear = (slip_deg, f"linear tyre range ±{slip_deg:.1f} deg")
+    limits = (linear, linear, (friction, f"friction limit ±μg = ±{friction:.1f} m/s²"))
+    ylabels = ("front slip angle α_f (deg)", "rear slip angle α_r (deg)", "lateral acceleration (m/s²)")
+    for ax, (limit, text), ylabel in zip(axes, limits, ylabels, strict=True):
+        ax.axhline(limit, color="0.3", ls=":", lw=1.0, label=text)
+        ax.axhline(-limit, color="0.3", ls=":", lw=1.0)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(title)
     fig.tight_layout()
     return fig
 

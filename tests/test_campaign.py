@@ -180,6 +180,16 @@ def test_wilson_interval_against_hand_computation_and_scipy():
         wilson_interval(5, 4)
 
 
+def test_wilson_interval_contains_the_proportion_exactly():
+    """The report draws k/n with error bars k/n - lo and hi - k/n: both must be >= 0 (at k = 0 or n the rounding
+    of centre -/+ half used to miss the proportion by 1e-16, and matplotlib refused the figure)."""
+    for n in range(1, 301):
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n)
+    assert wilson_interval(0, 13)[0] == 0.0 and wilson_interval(13, 13)[1] == 1.0
+
+
 def test_distribution_of_known_values():
     d = distribution([5.0, 1.0, None, 3.0, 2.0, 4.0, float("nan")])
     assert d == pytest.approx({"count": 5, "min": 1.0, "p05": 1.2, "p25": 2.0, "median": 3.0, "p75": 4.0,

@@ -64,7 +64,8 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2.0 * n)) / denom
     half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # the interval contains p exactly (at p = 0 or 1 the rounding of centre -/+ half could miss it by 1e-16)
+    return max(0.0, min(centre - half, p)), min(1.0, max(centre + half, p))
 
 
 def distribution(values) -> dict | None:

@@ -111,11 +111,12 @@ def low_speed(vx: Any, v_low: float) -> tuple[Any, Any]:
     k : like ``vx``
         Dimensionless, in ``[0, 1]`` for ``vx`` in ``[0, v_low]``.
     """
-    if isinstance(vx, (int, float, np.floating)):
+    if isinstance(vx, (int, float, np.floating)) and isinstance(v_low, (int, float)):
         return (float(vx), 1.0) if vx >= v_low else (float(v_low), float(vx) / v_low)
-    xp = namespace(vx)
-    above = vx >= v_low
-    return xp.where(above, vx, v_low), xp.where(above, 1.0, vx / v_low)
+    xp = namespace(vx, v_low)
+    # max and min, not a branch: exact above v_low (vx, and vx / v_low >= 1 gives 1), derivatives 1 and 0 there,
+    # and a CasADi expression that SymPy reads (chapter 2)
+    return xp.maximum(vx, v_low), xp.minimum(vx / v_low, 1.0)
 
 
 def tyre_forces(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[Any, Any]:

@@ -73,7 +73,8 @@ class VehicleParams:
     v_low: float = 1.0  # m/s, the low-speed model's band (not in the paper)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.v_low, (int, float)) and math.isfinite(self.v_low) and self.v_low > 0):
+        # (a number is checked; the chapters pass CasADi symbols for every field, this one included)
+        if isinstance(self.v_low, (int, float)) and not (math.isfinite(self.v_low) and self.v_low > 0):
             raise ValueError(f"v_low: must be a finite speed > 0 m/s, got {self.v_low!r}")
 
     # Shorthands of eq. (12) (the LPV matrices): beta_f = 2 C_af / m, ...

@@ -182,14 +182,23 @@ def test_critical_euler_speed_at_paper_sample_time():
 
 
 def test_critical_euler_speed_scales_with_ts():
+    # the paper's eq. (3) all the way down (the low-speed model's band moved to 1e-9 m/s)
+    paper = VehicleParams(v_low=1e-9)
     ts = np.array([0.001, 0.01, 0.02, 0.05, 0.1])
-    v = np.array([critical_euler_speed(t) for t in ts])
+    v = np.array([critical_euler_speed(t, paper) for t in ts])
     assert np.all(np.diff(v) > 0.0)
     # small ts: the fast lateral eigenvalue is -c/vx, so v_c -> ts c / 2 with c = rho(lim vx A_lat)
-    A1, _ = lateral_matrices(1e-6)
+    A1, _ = lateral_matrices(1e-6, paper)
     c = np.max(np.abs(np.linalg.eigvals(1e-6 * A1)))
     np.testing.assert_allclose(v[0] / ts[0], c / 2.0, rtol=1e-3)
-    np.testing.assert_allclose(critical_rk4_speed(0.001) / 0.001, c / RK4_REAL_LIMIT, rtol=1e-3)
+    np.testing.assert_allclose(critical_rk4_speed(0.001, 1, paper) / 0.001, c / RK4_REAL_LIMIT, rtol=1e-3)
+    # the package's model: above v_low the same critical speeds; below it the lateral block stays the one at
+    # v_low, so a step short enough to be stable there is stable at every speed
+    for t, v_paper in zip(ts, v, strict=True):
+        if v_paper > VehicleParams().v_low:
+            assert critical_euler_speed(t) == v_paper
+        else:
+            assert critical_euler_speed(t) == 0.01  # stable at the lowest speed searched
 
 
 def test_critical_rk4_speeds_of_notes_item_11():

@@ -145,7 +145,8 @@ def jacobian_entries(z: Any, u: Any, params: VehicleParams | None = None) -> tup
     v_x\cos\psi - v_y\sin\psi)` and :math:`\partial \dot v_x/\partial v_y = \omega`. Below
     ``v_low`` (the low-speed model) they are the derivatives of its slip angles,
     :math:`\partial\alpha_f/\partial v_x = \delta/v_{low}` and :math:`\partial\alpha_r/\partial v_x = 0`;
-    at ``v_x = v_low`` the derivative from above is taken.
+    at ``v_x = v_low`` exactly, the mean of the two sides (what CasADi's derivatives of ``max`` and
+    ``min`` give there, so the NMPC's Jacobians and these agree everywhere).
     """
     P = params or _DEFAULT
     xp = namespace(z[2], z[4], u[0])
@@ -154,13 +155,15 @@ def jacobian_entries(z: Any, u: Any, params: VehicleParams | None = None) -> tup
     c, s, cd = xp.cos(psi), xp.sin(psi), xp.cos(delta)
     front, rear = vy + P.l_f * om, P.l_r * om - vy  # alpha_f = delta - front / vx, alpha_r = rear / vx
     D, k = low_speed(vx, P.v_low)  # vx and 1 above v_low (the low-speed model, mpcbook.model.slip_angles)
-    above = vx >= P.v_low
+
+    def one_sided(above, below):  # at vx = v_low the mean, as the derivatives of max and min give there
+        return xp.where(vx > P.v_low, above, xp.where(vx < P.v_low, below, 0.5 * (above + below)))
+
     J[(0, 4)], J[(1, 4)] = -vx * s - vy * c, vx * c - vy * s  # eq. (3a-b) in psi
     J[(2, 3)] = om  # eq. (3c) in vy
-    J[(3, 2)] = -om + xp.where(above, (P.beta_f * cd * front - P.beta_r * rear) / D**2,
-                               P.beta_f * cd * delta / P.v_low)  # eq. (3d) in vx
-    J[(5, 2)] = xp.where(above, (P.gamma_f * front + P.gamma_r * rear) / D**2,
-                         P.gamma_f * delta / P.v_low)  # eq. (3f) in vx
+    J[(3, 2)] = -om + one_sided((P.beta_f * cd * front - P.beta_r * rear) / D**2,
+                                P.beta_f * cd * delta / P.v_low)  # eq. (3d) in vx
+    J[(5, 2)] = one_sided((P.gamma_f * front + P.gamma_r * rear) / D**2, P.gamma_f * delta / P.v_low)  # (3f) in vx
     Ju[(3, 0)] = P.beta_f * (cd * k - (delta * k - front / D) * xp.sin(delta))  # eq. (3d) in delta
     return J, Ju
 

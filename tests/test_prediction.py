@@ -3,7 +3,7 @@
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
@@ -42,6 +42,7 @@ def test_exact_embeddings_reproduce_eq3_at_the_schedule(z, u, anchor):
 
 @settings(max_examples=200, deadline=None)
 @given(z=states, u=inputs)
+@example(z=(0.0, 0.0, 1.0, 0.3, 0.2, -0.4), u=(0.1, 0.0))  # vx = v_low, the low-speed model's kink
 def test_ltv_is_exact_at_its_point_and_has_the_true_jacobian(z, u):
     z, u = np.array(z), np.array(u)
     m = continuous_model("ltv", z, u)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from mpcbook.lpv import continuous_matrices, discrete_matrices, scheduling
+from mpcbook.lpv import continuous_matrices, discrete_matrices, discretize, scheduling
 from mpcbook.model import (
     dynamics,
     euler_step,
@@ -246,6 +246,42 @@ def test_negative_speed_is_a_valid_schedule_and_the_parameters_are_used():
     light = VehicleParams(m=1000.0)
     _, B_light = continuous_matrices([10.0, 0.0, 0.2, 0.0], light)
     assert B_light[3, 0] == pytest.approx(2 * light.C_af / 1000.0 * math.cos(0.2), rel=1e-15)
+
+
+def test_a_stack_of_schedules_gives_each_rows_matrices_and_euler_is_the_default():
+    rng = np.random.default_rng(11)
+    P = np.column_stack([rng.uniform(0.0, 30.0, 7), rng.uniform(-2, 2, 7), rng.uniform(-0.5, 0.5, 7),
+                         rng.uniform(-3, 3, 7)])
+    A, B = continuous_matrices(P)
+    assert A.shape == (7, 6, 6) and B.shape == (7, 6, 2)
+    for i in range(7):
+        A_i, B_i = continuous_matrices(P[i])
+        assert np.array_equal(A[i], A_i) and np.array_equal(B[i], B_i)
+    Ad, Bd = discrete_matrices(P[2], 0.05)  # the default: eq. (13), forward Euler
+    assert np.array_equal(Ad, np.eye(6) + 0.05 * A[2]) and np.array_equal(Bd, 0.05 * B[2])
+    Ad, Bd, c = discretize(A[2], B[2], 0.05)
+    assert np.array_equal(Ad, np.eye(6) + 0.05 * A[2]) and np.array_equal(c, np.zeros(6))
+    assert scheduling([0, 0, 10, 0, 0, 0], [0, 0]).dtype == np.float64  # integer input, a float schedule
+    with pytest.raises(ValueError, match=r"^p: the schedule must end in 4 entries \(vx, vy, delta, psi\), got shape"):
+        continuous_matrices(np.zeros((4, 3)))
+
+
+@pytest.mark.parametrize("which", range(4))
+def test_lpv_entries_take_any_one_argument_as_a_symbol(which):
+    """Eq. (12) with one scheduled signal symbolic and the others numbers (as the kernels build it): the same
+    entries, evaluated, as with numbers only."""
+    from mpcbook.lpv import lpv_entries
+
+    p = [12.0, 0.3, 0.1, 0.7]
+    sym = ca.SX.sym("p")
+    args = [sym if i == which else v for i, v in enumerate(p)]
+    A_sym, B_sym = lpv_entries(*args)
+    A_num, B_num = lpv_entries(*p)
+    for sym_entries, num_entries in ((A_sym, A_num), (B_sym, B_num)):
+        assert sym_entries.keys() == num_entries.keys()
+        for key, value in sym_entries.items():
+            got = float(ca.Function("e", [sym], [ca.SX(value)])(p[which]))
+            assert got == pytest.approx(float(num_entries[key]), rel=1e-15, abs=1e-15), key
 
 
 def test_unknown_discretisation_is_named():

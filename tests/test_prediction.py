@@ -1,5 +1,7 @@
 """The prediction models of mpcbook.prediction: exactness, first-order accuracy, discretisation."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -9,12 +11,14 @@ from scipy.integrate import solve_ivp
 
 from mpcbook.lpv import continuous_matrices, discrete_matrices, scheduling
 from mpcbook.model import dynamics
+from mpcbook.params import VehicleParams
 from mpcbook.prediction import (
     EMBEDDINGS,
     EXACT_EMBEDDINGS,
     continuous_model,
     discrete_model,
     jacobians,
+    model_entries,
     prediction_models,
 )
 
@@ -218,3 +222,18 @@ def test_models_are_translation_invariant(name):
     assert not a.A[:, :2].any()
     d = discrete_model(name, z, u, 0.05, 0.2, method="zoh")
     assert np.allclose(d.A[:, :2], np.eye(6)[:, :2], atol=1e-15)
+
+
+def test_model_entries_name_a_bad_embedding_and_use_the_given_car():
+    z, u = [0.0, 0.0, 12.0, 0.3, 0.2, 0.1], [0.05, 0.5]
+    message = r"^embedding: must be one of 'paper', 'sinc', 'secant', 'ltv', got 'tangent'$"
+    with pytest.raises(ValueError, match=message):
+        model_entries("tangent", z, u)
+    car = VehicleParams(m=1000.0, C_af=90_000.0)
+    cd = math.cos(u[0])
+    alpha_f = u[0] - (z[3] + car.l_f * z[5]) / z[2]
+    for name in EMBEDDINGS:
+        A, B, _ = model_entries(name, z, u, 0.1, car)
+        assert A[(3, 3)] == pytest.approx(-(car.beta_f * cd + car.beta_r) / z[2], rel=1e-14), name  # a44, eq. (12)
+        b30 = car.beta_f * (cd - alpha_f * math.sin(u[0])) if name == "ltv" else car.beta_f * cd
+        assert B[(3, 0)] == pytest.approx(b30, rel=1e-14), name

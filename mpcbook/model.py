@@ -74,7 +74,8 @@ def slip_angles(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[An
         \alpha_f = \frac{v_x \delta - (v_y + l_f\omega)}{D}, \qquad
         \alpha_r = \frac{l_r\omega - v_y}{D}.
 
-    For ``vx >= v_low`` this is Sec. II-A's slip to the last bit (``vx / vx`` is exactly 1). Below,
+    For ``vx >= v_low`` this is Sec. II-A's slip to the last bit (:func:`low_speed` gives ``D = vx``
+    and a steering factor of exactly 1 there). Below,
     the numerators are the lateral velocities of the axles (small angles), and the tyre forces
     drive them to zero with the time constant they have at ``v_low``: the car rolls like the
     kinematic bicycle (``omega -> vx delta / (l_f + l_r)``, ``vy -> l_r omega``), and at ``vx = 0``
@@ -92,10 +93,12 @@ def slip_angles(z: Any, u: Any, params: VehicleParams | None = None) -> tuple[An
 
 
 def low_speed(vx: Any, v_low: float) -> tuple[Any, Any]:
-    """The low-speed model's speed ``D = max(vx, v_low)`` and factor ``k = vx / D`` (:func:`slip_angles`).
+    """The low-speed model's speed ``D = max(vx, v_low)`` and steering factor ``k = min(vx / v_low, 1)``.
 
-    Above ``v_low`` they are ``vx`` and 1 exactly, and so are their derivatives (1 and 0), so eq. (3),
-    eq. (12) and every Jacobian of them are the paper's to the last bit there.
+    Above ``v_low`` they are ``vx`` and 1 exactly, and their derivatives 1 and 0, so the values of
+    eq. (3) and eq. (12) are the paper's to the last bit there (:func:`slip_angles`). CasADi's
+    expression graphs around them differ, so the NMPC's and the compiled kernels' arithmetic can
+    differ from the paper-only model by rounding (closed loops agree to about 1e-13).
 
     Parameters
     ----------

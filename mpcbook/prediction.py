@@ -118,7 +118,7 @@ def _checked(states: Any, inputs: Any) -> tuple[np.ndarray, np.ndarray]:
     """Scheduled states (N, 6) and inputs (N, 2), finite (every speed is usable: the low-speed model)."""
     Z = np.atleast_2d(np.asarray(states, dtype=float))
     U = np.atleast_2d(np.asarray(inputs, dtype=float))
-    if Z.shape[-1] != 6 or U.shape[-1] != 2 or Z.shape[0] != U.shape[0]:
+    if Z.ndim != 2 or U.ndim != 2 or Z.shape[1] != 6 or U.shape[1] != 2 or len(Z) != len(U):
         raise ValueError(f"z_bar/u_bar: the schedule needs rows of 6 states and 2 inputs, got shapes "
                          f"{np.shape(states)} and {np.shape(inputs)}")
     if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(U))):
@@ -149,7 +149,7 @@ def jacobian_entries(z: Any, u: Any, params: VehicleParams | None = None) -> tup
     ``min`` give there, so the NMPC's Jacobians and these agree everywhere).
     """
     P = params or _DEFAULT
-    xp = namespace(z[2], z[4], u[0])
+    xp = namespace(*z, *u)
     vx, vy, psi, om, delta = z[2], z[3], z[4], z[5], u[0]
     J, Ju = lpv_entries(vx, vy, delta, psi, P)  # eq. (12): every entry but the ones below
     c, s, cd = xp.cos(psi), xp.sin(psi), xp.cos(delta)
@@ -202,9 +202,9 @@ def model_entries(embedding: str, z: Any, u: Any, anchor: Any = None,
     A, B = lpv_entries(z[2], z[3], u[0], z[4], P)  # eq. (12)
     if embedding == "paper":
         return A, B, {}
-    xp = namespace(z[2], z[4], u[0], anchor)
+    xp = namespace(*z, *u, anchor)
     if embedding == "sinc":
-        anchor = 0.0 * z[4]
+        anchor = 0.0
     elif anchor is None:
         raise ValueError("psi_anchor: the 'secant' embedding needs finite anchor headings (rad)")
     vx, vy, e = z[2], z[3], z[4] - anchor
@@ -316,10 +316,11 @@ def prediction_models(embedding: str, states: Any, inputs: Any, ts: float, ancho
 
 def continuous_model(embedding: str, z_bar: Any, u_bar: Any, psi_anchor: float | None = None,
                      params: VehicleParams | None = None) -> AffineModel:
-    """:func:`continuous_models` at one scheduled point: ``A`` (6, 6), ``B`` (6, 2), ``c`` (6,)."""
-    m = continuous_models(embedding, np.reshape(np.asarray(z_bar, float), (1, -1)),
-                          np.reshape(np.asarray(u_bar, float), (1, -1)),
-                          None if psi_anchor is None else [psi_anchor], params)
+    """:func:`continuous_models` at one scheduled point (z_bar (6,), u_bar (2,)): A (6, 6), B (6, 2), c (6,)."""
+    if np.ndim(z_bar) != 1 or np.ndim(u_bar) != 1:
+        raise ValueError(f"z_bar/u_bar: one scheduled point has shapes (6,) and (2,), got "
+                         f"{np.shape(z_bar)} and {np.shape(u_bar)}")
+    m = continuous_models(embedding, z_bar, u_bar, psi_anchor, params)
     return AffineModel(m.A[0], m.B[0], m.c[0])
 
 

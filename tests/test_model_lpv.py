@@ -378,3 +378,22 @@ def test_casadi_dm_and_mixed_arguments():
     f = ca.Function("f", [us], [dynamics(z, us)])
     np.testing.assert_allclose(np.array(f(u)).ravel(), dynamics(z, u), rtol=1e-14)
     assert isinstance(dynamics(z, u), np.ndarray)
+
+
+def test_the_schedule_of_integers_or_fractions_is_float():
+    from fractions import Fraction
+
+    p = scheduling([0, 0, Fraction(25, 2), Fraction(1, 3), 1, 0], [Fraction(1, 20), 2])
+    assert p.dtype == np.float64 and np.array_equal(p, [12.5, 1 / 3, 0.05, 1.0])
+
+
+@pytest.mark.parametrize("method", ["euler", "zoh"])
+def test_discretize_without_an_affine_term_gives_zeros_of_every_row(method):
+    """Without ``c_c`` a stacked model gets a zero affine term per row, shape (N, 6)."""
+    A = np.stack([continuous_matrices([v, 0.2, 0.05, 0.3])[0] for v in (5.0, 12.0, 30.0)])
+    B = np.stack([continuous_matrices([v, 0.2, 0.05, 0.3])[1] for v in (5.0, 12.0, 30.0)])
+    Ad, Bd, c = discretize(A, B, 0.05, method)
+    assert c.shape == (3, 6) and not c.any()
+    for i in range(3):
+        Ai, Bi, ci = discretize(A[i], B[i], 0.05, method)
+        assert np.allclose(Ad[i], Ai, rtol=1e-14, atol=1e-15) and ci.shape == (6,) and not ci.any()

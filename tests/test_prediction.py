@@ -1,6 +1,7 @@
 """The prediction models of mpcbook.prediction: exactness, first-order accuracy, discretisation."""
 
 import math
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -16,6 +17,7 @@ from mpcbook.prediction import (
     EMBEDDINGS,
     EXACT_EMBEDDINGS,
     continuous_model,
+    continuous_models,
     discrete_model,
     jacobians,
     model_entries,
@@ -237,3 +239,119 @@ def test_model_entries_name_a_bad_embedding_and_use_the_given_car():
         assert A[(3, 3)] == pytest.approx(-(car.beta_f * cd + car.beta_r) / z[2], rel=1e-14), name  # a44, eq. (12)
         b30 = car.beta_f * (cd - alpha_f * math.sin(u[0])) if name == "ltv" else car.beta_f * cd
         assert B[(3, 0)] == pytest.approx(b30, rel=1e-14), name
+
+
+# a car unlike Table I's in every parameter the models use, with a wider low-speed band (2 m/s)
+OTHER_CAR = VehicleParams(C_af=90_000.0, C_ar=120_000.0, l_f=1.3, l_r=1.2, I_z=2100.0, m=1200.0, v_low=2.0)
+
+
+@pytest.mark.parametrize("name", EMBEDDINGS)
+@pytest.mark.parametrize("vx", [12.0, 1.2])  # above the other car's v_low, and inside its band
+def test_every_model_uses_the_given_car(name, vx):
+    """Each public model function reproduces eq. (3) of the car it is given, not Table I's."""
+    z = np.array([4.0, -2.0, vx, 0.3, 0.4, 0.2])
+    u = np.array([0.08, -1.0])
+    f = dynamics(z, u, OTHER_CAR)
+    assert not np.allclose(f, dynamics(z, u), rtol=1e-3)  # the two cars differ at this point
+    ts = 0.05
+    one = continuous_model(name, z, u, 0.1, OTHER_CAR)
+    assert np.allclose(one(z, u), f, rtol=1e-13, atol=1e-12)
+    stacked = continuous_models(name, [z, z], [u, u], [0.1, 0.1], OTHER_CAR)
+    assert np.allclose(stacked(np.array([z, z]), np.array([u, u])), [f, f], rtol=1e-13, atol=1e-12)
+    step = discrete_model(name, z, u, ts, 0.1, OTHER_CAR)
+    assert np.allclose(step(z, u), z + ts * f, rtol=1e-13, atol=1e-12)  # eq. (13) with the affine term
+    horizon = prediction_models(name, [z, z], [u, u], ts, [0.1, 0.1], OTHER_CAR, vx_min=0.0)
+    assert np.allclose(horizon(np.array([z, z]), np.array([u, u])), [z + ts * f] * 2, rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.parametrize("vx", [2.5, 1.2, 0.0])  # above the other car's v_low = 2 m/s, and below it
+def test_jacobians_of_the_given_car_match_its_finite_differences(vx):
+    z = np.array([0.0, 0.0, vx, -0.4, 2.5, 0.8])
+    u = np.array([-0.3, 1.0])
+    J, Ju = jacobians(z, u, OTHER_CAR)
+    assert J.shape == (6, 6) and Ju.shape == (6, 2)
+    h = 1e-6
+    for j, dz in enumerate(np.eye(6) * h):
+        central = (dynamics(z + dz, u, OTHER_CAR) - dynamics(z - dz, u, OTHER_CAR)) / (2 * h)
+        assert np.allclose(J[:, j], central, rtol=1e-6, atol=1e-5), j
+    for j, du in enumerate(np.eye(2) * h):
+        central = (dynamics(z, u + du, OTHER_CAR) - dynamics(z, u - du, OTHER_CAR)) / (2 * h)
+        assert np.allclose(Ju[:, j], central, rtol=1e-6, atol=1e-5), j
+
+
+def test_jacobians_of_several_points_are_stacked_row_by_row():
+    Z = np.array([[0.0, 0.0, 12.0, 0.3, 0.2, 0.1], [1.0, 2.0, 0.5, -0.2, 1.0, -0.3], [0, 0, 30.0, 0, -2.0, 0]])
+    U = np.array([[0.05, 0.5], [-0.2, -3.0], [0.0, 1.0]])
+    J, Ju = jacobians(Z, U)
+    assert J.shape == (3, 6, 6) and Ju.shape == (3, 6, 2)
+    for i in range(3):
+        Ji, Jui = jacobians(Z[i], U[i])
+        assert np.array_equal(J[i], Ji) and np.array_equal(Ju[i], Jui)
+
+
+def test_the_schedule_may_be_any_real_numbers():
+    """Integers and fractions are read as floats: the same models, float64, the speed clip not truncated."""
+    from fractions import Fraction as F
+
+    z = [F(3), F(-1, 2), F(25, 2), F(3, 10), F(1, 5), F(1, 10)]
+    u = [F(1, 20), F(1, 2)]
+    zf, uf = np.array(z, float), np.array(u, float)
+    a, b = continuous_models("secant", [z], [u], [F(1, 10)]), continuous_models("secant", [zf], [uf], [0.1])
+    assert a.A.dtype == np.float64 and np.array_equal(a.A, b.A) and np.array_equal(a.c, b.c)
+    j = jacobians(z, u)
+    assert j[0].dtype == np.float64 and np.array_equal(j[0], jacobians(zf, uf)[0])
+    value = a(np.array([z], dtype=object), np.array([u], dtype=object))
+    assert value.dtype == np.float64 and np.array_equal(value, b(zf[None], uf[None]))
+    standing = [[0, 0, 0, 0, 0, 0]]  # integers, vx = 0: clipped to 0.5 m/s, not truncated back to 0
+    clipped = prediction_models("paper", standing, [[0, 0]], 0.05, vx_min=0.5)
+    expected = prediction_models("paper", [[0.0, 0.0, 0.5, 0.0, 0.0, 0.0]], [[0.0, 0.0]], 0.05, vx_min=0.5)
+    assert np.array_equal(clipped.A, expected.A)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: continuous_models("paper", np.ones((3, 6)), np.ones((3, 3))),
+     r"^z_bar/u_bar: the schedule needs rows of 6 states and 2 inputs, got shapes \(3, 6\) and \(3, 3\)$"),
+    (lambda: continuous_models("paper", np.ones((3, 5)), np.ones((3, 2))),
+     r"^z_bar/u_bar: the schedule needs rows of 6 states and 2 inputs, got shapes \(3, 5\) and \(3, 2\)$"),
+    (lambda: continuous_models("paper", np.ones((3, 6)), np.ones((2, 2))), r"got shapes \(3, 6\) and \(2, 2\)$"),
+    (lambda: continuous_models("paper", np.ones((2, 3, 6)), np.ones((2, 2))), r"got shapes \(2, 3, 6\)"),
+    (lambda: jacobians(np.ones((3, 6)), np.ones((3, 2, 1))), r"and \(3, 2, 1\)$"),
+    (lambda: continuous_models("paper", [[0, 0, 1, 0, np.inf, 0]], [[0, 0]]),
+     r"^z_bar/u_bar: the scheduled state and input must be finite$"),
+    (lambda: continuous_models("paper", [[0, 0, 1, 0, 0, 0]], [[np.nan, 0]]), "must be finite$"),
+    (lambda: continuous_models("tangent", np.ones((1, 6)), np.ones((1, 2))),
+     r"^embedding: must be one of 'paper', 'sinc', 'secant', 'ltv', got 'tangent'$"),
+    (lambda: continuous_models("secant", np.ones((1, 6)), np.ones((1, 2))),
+     r"^psi_anchor: the 'secant' embedding needs finite anchor headings \(rad\)$"),
+    (lambda: continuous_models("secant", np.ones((1, 6)), np.ones((1, 2)), [np.nan]), r"^psi_anchor: the 'secant'"),
+    (lambda: model_entries("secant", [0, 0, 1, 0, 0, 0], [0, 0]),
+     r"^psi_anchor: the 'secant' embedding needs finite anchor headings \(rad\)$"),
+    (lambda: continuous_model("paper", np.ones((1, 6)), np.ones(2)),
+     r"^z_bar/u_bar: one scheduled point has shapes \(6,\) and \(2,\), got \(1, 6\) and \(2,\)$"),
+    (lambda: discrete_model("paper", np.ones(6), np.ones((2, 1)), 0.05), r"got \(6,\) and \(2, 1\)$"),
+])
+def test_bad_schedules_get_their_exact_message(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+@pytest.mark.parametrize("name", EMBEDDINGS)
+@pytest.mark.parametrize("symbolic", range(9))  # z[0..5], u[0..1], the anchor
+def test_one_symbol_among_numbers_gives_the_numeric_model(name, symbolic):
+    """Any single entry may be a CasADi symbol: every operation then takes CasADi's namespace.
+
+    A NumPy function called on a CasADi value only warns (CasADi's legacy behaviour, announced to
+    change), so warnings are errors here.
+    """
+    values = [5.0, -3.0, 1.4, 0.3, 0.6, 0.2, 0.07, 0.4, 0.25]  # z, u, anchor; vx inside the band of v_low = 2
+    x = ca.SX.sym("x")
+    mixed = [x if i == symbolic else v for i, v in enumerate(values)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        A, B, c = model_entries(name, mixed[:6], mixed[6:8], mixed[8], OTHER_CAR)
+    An, Bn, cn = model_entries(name, values[:6], values[6:8], values[8], OTHER_CAR)
+    for entries, numeric in ((A, An), (B, Bn), (c, cn)):
+        assert entries.keys() == numeric.keys()
+        for key, entry in entries.items():
+            got = float(ca.Function("f", [x], [ca.SX(entry)])(values[symbolic]))
+            assert got == pytest.approx(float(numeric[key]), rel=1e-14, abs=1e-14), (name, key)

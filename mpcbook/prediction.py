@@ -202,7 +202,7 @@ def model_entries(embedding: str, z: Any, u: Any, anchor: Any = None,
     A, B = lpv_entries(z[2], z[3], u[0], z[4], P)  # eq. (12)
     if embedding == "paper":
         return A, B, {}
-    xp = namespace(*z, *u, anchor)
+    xp = namespace(z[4], anchor)  # the only values the operations below act on
     if embedding == "sinc":
         anchor = 0.0
     elif anchor is None:
@@ -307,7 +307,7 @@ def prediction_models(embedding: str, states: Any, inputs: Any, ts: float, ancho
     AffineModel
         ``A`` (N, 6, 6), ``B`` (N, 6, 2), ``c`` (N, 6).
     """
-    U = np.atleast_2d(np.asarray(inputs, dtype=float))
+    U = np.atleast_2d(inputs)  # only its length here: continuous_models reads it
     Z = np.array(np.atleast_2d(np.asarray(states, dtype=float))[: len(U)])
     Z[:, 2] = np.maximum(Z[:, 2], vx_min)
     m = continuous_models(embedding, Z, U, anchors, params)

@@ -23,7 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .arrays import namespace
+from .arrays import CASADI, NUMPY
 from .params import VehicleParams
 
 __all__ = [
@@ -116,7 +116,7 @@ def low_speed(vx: Any, v_low: float) -> tuple[Any, Any]:
     """
     if isinstance(vx, (int, float, np.floating)) and isinstance(v_low, (int, float)):
         return (float(vx), 1.0) if vx >= v_low else (float(v_low), float(vx) / v_low)
-    xp = namespace(vx, v_low)
+    xp = CASADI if isinstance(vx, (ca.SX, ca.MX, ca.DM)) else NUMPY  # as rhs: a CasADi number is CasADi's
     # max and min, not a branch: exact above v_low (vx, and vx / v_low >= 1 gives 1), derivatives 1 and 0 there,
     # and a CasADi expression that SymPy reads (chapter 2)
     return xp.maximum(vx, v_low), xp.minimum(vx / v_low, 1.0)
@@ -336,7 +336,8 @@ def plant_step(z: np.ndarray, u: np.ndarray, ts: float,
 
     The continuous model eq. (3) is integrated with fixed-step RK4; the number of
     sub-steps follows the speed (:func:`plant_substeps`) and is rounded up to a
-    power of two so that only a few compiled integrators exist.
+    power of two so that only a few compiled integrators exist; above 256 sub-steps
+    (a car near standstill) the sample is split into equal chunks of 256.
 
     Parameters
     ----------

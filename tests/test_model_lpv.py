@@ -1,6 +1,7 @@
 """The model of eq. (3) and its exact LPV embedding, eq. (12)-(13)."""
 
 import math
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -14,9 +15,13 @@ from mpcbook.lpv import continuous_matrices, discrete_matrices, discretize, sche
 from mpcbook.model import (
     dynamics,
     euler_step,
+    integrator,
     lateral_stiffness,
+    low_speed,
+    plant_dynamics,
     plant_step,
     plant_substeps,
+    rhs,
     rk4_step,
     simulate_inputs,
     slip_angles,
@@ -397,3 +402,92 @@ def test_discretize_without_an_affine_term_gives_zeros_of_every_row(method):
     for i in range(3):
         Ai, Bi, ci = discretize(A[i], B[i], 0.05, method)
         assert np.allclose(Ad[i], Ai, rtol=1e-14, atol=1e-15) and ci.shape == (6,) and not ci.any()
+
+
+STIFF_CAR = VehicleParams(C_af=900_000.0, C_ar=1_100_000.0, m=900.0, I_z=1200.0, v_low=2.0)
+
+
+def _held(vx: float, a: float) -> float:
+    """The plant's braking law written out: a brake fades linearly to nothing over the last 0.05 m/s."""
+    return a * min(1.0, max(vx, 0.0) / 0.05) if a < 0 else a
+
+
+@pytest.mark.parametrize("vx", [-0.02, 0.0, 0.01, 0.03, 0.049, 0.2, 1.5, 12.0])
+@pytest.mark.parametrize("a", [-5.0, -0.5, 0.0, 1.5])
+def test_the_plant_brakes_hold_a_standing_car(vx, a):
+    """plant_dynamics is eq. (3) with the faded brake, numerically and symbolically, for the given car."""
+    z, u = np.array([1.0, -2.0, vx, 0.3, 0.4, -0.2]), np.array([0.05, a])
+    expected = dynamics(z, np.array([0.05, _held(vx, a)]), STIFF_CAR)
+    assert np.array_equal(plant_dynamics(z, u, STIFF_CAR), expected)
+    zs, us = ca.SX.sym("z", 6), ca.SX.sym("u", 2)
+    for args, inputs in (((zs, us), [z, u]), ((ca.DM(z), us), [u]), ((zs, u), [z])):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no NumPy function on a CasADi value
+            out = plant_dynamics(*args, STIFF_CAR)
+        symbols = [x for x in args if isinstance(x, ca.SX)]
+        value = np.asarray(ca.Function("f", symbols, [out])(*inputs)).ravel()
+        assert np.allclose(value, expected, rtol=1e-14, atol=1e-14)
+
+
+def test_low_speed_is_max_and_min_of_the_given_band():
+    assert low_speed(0.5, 2.0) == (2.0, 0.25) and low_speed(3.0, 2.0) == (3.0, 1.0)
+    assert low_speed(2.0, 2.0) == (2.0, 1.0)
+    D, k = low_speed(np.array([0.0, 0.5, 2.0, 3.0]), 2.0)
+    assert np.array_equal(D, [2.0, 2.0, 2.0, 3.0]) and np.array_equal(k, [0.0, 0.25, 1.0, 1.0])
+    x = ca.SX.sym("vx")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # CasADi's max and min, not NumPy's on a symbol
+        D, k = low_speed(x, 2.0)
+    f = ca.Function("f", [x], [D, k])
+    for v in (0.0, 0.5, 3.0):
+        assert [float(r) for r in f(v)] == list(low_speed(v, 2.0))
+
+
+@pytest.mark.parametrize("symbolic", range(8))
+def test_eq3_with_one_symbol_among_numbers_is_the_numeric_eq3(symbolic):
+    values = [3.0, -1.0, 0.7, 0.3, 0.6, 0.2, 0.07, -1.0]  # z, u; vx inside the band of v_low = 2
+    x = ca.SX.sym("x")
+    mixed = [x if i == symbolic else v for i, v in enumerate(values)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rows = rhs(mixed[:6], mixed[6:], STIFF_CAR)
+    numeric = rhs(values[:6], values[6:], STIFF_CAR)
+    for row, expected in zip(rows, numeric, strict=True):
+        got = float(ca.Function("f", [x], [ca.SX(row)])(values[symbolic]))
+        assert got == pytest.approx(expected, rel=1e-14, abs=1e-14)
+
+
+def test_eq3_of_numpy_arrays_is_numpy_arrays():
+    Z = np.array([[0.0, 0.0, 12.0, 0.3, 0.2, 0.1], [1.0, 2.0, 0.5, -0.2, 1.0, -0.3]])
+    U = np.array([[0.05, 0.5], [-0.2, -3.0]])
+    rows = rhs(list(Z.T), list(U.T))
+    assert all(isinstance(r, np.ndarray) and r.shape == (2,) for r in rows)
+    for i in range(2):
+        assert np.array_equal(np.array(rows)[:, i], dynamics(Z[i], U[i]))
+
+
+@pytest.mark.parametrize("vx, ts, needed", [
+    (30.0, 0.05, 431), (2.0, 0.05, 6007), (0.0, 0.05, 6005),  # needed: h |lambda| <= 0.05 for the stiff car
+    (30.0, 0.004, 35), (30.0, 0.0005, 8),  # 8 sub-steps at least: a power of two already
+])
+def test_plant_step_takes_the_documented_substeps_of_the_given_car(vx, ts, needed):
+    """The sub-steps are plant_substeps(vx) of the car given, rounded up to a power of two, in chunks of 256."""
+    z, u = np.array([0.0, 0.0, vx, 0.2, 0.1, 0.3]), np.array([0.1, 0.5])
+    lam = ts * lateral_stiffness(vx, STIFF_CAR)
+    assert plant_substeps(vx, ts, STIFF_CAR) == needed == max(8, math.ceil(lam / 0.05))
+    total = 2 ** math.ceil(math.log2(needed))
+    chunks = max(1, total // 256)
+    expected = z
+    for _ in range(chunks):
+        expected = integrator(total // chunks, STIFF_CAR)(expected, u, ts / chunks)
+    assert np.array_equal(plant_step(z, u, ts, STIFF_CAR), expected)
+    if needed > 256:  # the stiff car needs more than Table I's, and the sample is split
+        assert plant_substeps(vx, ts) < needed and chunks >= 2
+
+
+def test_the_dense_integrator_returns_one_row_per_substep_boundary():
+    z, u = np.array([0.0, 0.0, 10.0, 0.2, 0.1, 0.3]), np.array([0.1, 0.5])
+    for n in (1, 2, 8):
+        rows = integrator(n, STIFF_CAR, dense=True)(z, u, 0.05)
+        assert rows.shape == (n + 1, 6) and np.array_equal(rows[0], z)
+        assert np.array_equal(rows[-1], integrator(n, STIFF_CAR)(z, u, 0.05))

@@ -158,12 +158,8 @@ def lateral_error(X: Any, Y: Any, X_ref: Any, Y_ref: Any, psi_ref: Any) -> Any:
     ``e_lat = -sin(psi_ref) (X - X_ref) + cos(psi_ref) (Y - Y_ref)``. Works on NumPy
     arrays (element-wise) and on CasADi symbols.
     """
-    lib = np if isinstance(psi_ref, (int, float, np.ndarray, np.floating)) else None
-    if lib is None:
-        import casadi as ca
-
-        return -ca.sin(psi_ref) * (X - X_ref) + ca.cos(psi_ref) * (Y - Y_ref)
-    return -np.sin(psi_ref) * (X - X_ref) + np.cos(psi_ref) * (Y - Y_ref)
+    xp = namespace(psi_ref)  # the heading is the only argument of an operation
+    return -xp.sin(psi_ref) * (X - X_ref) + xp.cos(psi_ref) * (Y - Y_ref)
 
 
 def road_halfspaces(X_ref: float, Y_ref: float, psi_ref: float, width_right: float,
@@ -313,9 +309,9 @@ def tangent_halfspace(obstacle: Obstacle, X_ref: float, Y_ref: float, psi_ref: f
         ``a_3 X + b_3 Y >= c_3`` with ``(a_3, b_3)`` a unit vector, and the touch point
         (:func:`tangent_rows` for one step).
     """
-    a, b, c = tangent_rows(obstacle.x, obstacle.y, obstacle.radius + margin, np.array([X_ref], float),
-                           np.array([Y_ref], float), np.array([psi_ref], float), side, max_tilt)
     r = obstacle.radius + margin
+    ref = np.array([[X_ref], [Y_ref], [psi_ref]], dtype=float)  # one step, as arrays of one
+    a, b, c = tangent_rows(obstacle.x, obstacle.y, r, ref[0], ref[1], ref[2], side, max_tilt)
     return TangentHalfspace(a=float(a[0]), b=float(b[0]), c=float(c[0]),
                             touch=(float(obstacle.x + r * a[0]), float(obstacle.y + r * b[0])))
 
@@ -368,7 +364,7 @@ def tangent_rows(x_obs: Any, y_obs: Any, radius: Any, X_ref: Any, Y_ref: Any, ps
     a, b, c : like the inputs
         ``(a, b)`` unit vectors; ``c = nu . centre + r``.
     """
-    xp = namespace(X_ref, psi_ref, radius, x_obs, side)
+    xp = namespace(x_obs, y_obs, radius, X_ref, Y_ref, psi_ref, side)
     if xp is NUMPY and side not in (1, -1):
         raise ValueError("side must be +1 (left) or -1 (right)")
     cos_t, sin_t = xp.cos(psi_ref), xp.sin(psi_ref)  # road direction t

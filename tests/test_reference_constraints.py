@@ -12,6 +12,7 @@ from mpcbook.constraints import (
     free_side,
     in_road_band,
     lateral_error,
+    meeting_point,
     obstacle_clearance,
     road_halfspaces,
     side_gaps,
@@ -240,3 +241,112 @@ def test_tangent_tilt_cap_and_side_are_parameters():
             tangent_halfspace(ob, 0.0, 0.0, 0.0, bad)
         with pytest.raises(ValueError, match=r"^side must be \+1 \(left\) or -1 \(right\)$"):
             tangent_halfspaces(ob, np.zeros(1), np.zeros(1), np.zeros(1), bad)
+
+
+def _rotated(theta, x, y):
+    c, s = math.cos(theta), math.sin(theta)
+    return c * x - s * y, s * x + c * y
+
+
+@pytest.mark.parametrize("side", [1, -1])
+@pytest.mark.parametrize("theta, shift", [(0.0, (0.0, 0.0)), (0.7, (35.0, -12.0)), (-2.4, (-80.0, 64.0))])
+def test_tangent_rows_move_with_the_map(side, theta, shift):
+    """Eq. (8) is geometry: rotating and translating road and obstacle moves the rows with them."""
+    obstacle = Obstacle(30.0, 0.4, 1.2)
+    X_ref, Y_ref, psi_ref = np.array([24.0, 27.0, 29.5, 31.0]), np.array([0.1, -0.2, 0.3, 0.0]), np.zeros(4)
+    a0, b0, c0 = tangent_halfspaces(obstacle, X_ref, Y_ref, psi_ref, side, margin=0.3)
+    ox, oy = _rotated(theta, obstacle.x, obstacle.y)
+    moved = Obstacle(ox + shift[0], oy + shift[1], obstacle.radius)
+    Xm, Ym = _rotated(theta, X_ref, Y_ref)
+    a, b, c = tangent_halfspaces(moved, Xm + shift[0], Ym + shift[1], psi_ref + theta, side, margin=0.3)
+    ea, eb = _rotated(theta, a0, b0)
+    assert np.allclose(a, ea, atol=1e-12) and np.allclose(b, eb, atol=1e-12)
+    # the same half-plane: c moves by the normal's component of the shift
+    assert np.allclose(c, c0 + a * shift[0] + b * shift[1], atol=1e-10)
+    # the touch point is on the enlarged circle, and the normal tilts by the along-road offset
+    r = obstacle.radius + 0.3
+    assert np.allclose(a * moved.x + b * moved.y + r, c, atol=1e-10)
+    s_along = X_ref - obstacle.x  # psi_ref = 0 before the move: along-road offset is the X offset
+    sin_phi = np.clip(s_along / r, -math.sin(math.radians(60)), math.sin(math.radians(60)))
+    assert np.allclose(a0, sin_phi, atol=1e-12) and np.allclose(b0, side * np.sqrt(1 - sin_phi**2), atol=1e-12)
+
+
+def test_tangent_halfspaces_default_to_no_margin_and_the_single_step_matches():
+    obstacle = Obstacle(30.0, 0.4, 1.2)
+    X_ref, Y_ref, psi_ref = np.array([24.0, 29.5]), np.array([0.1, 0.3]), np.array([0.05, -0.1])
+    a, b, c = tangent_halfspaces(obstacle, X_ref, Y_ref, psi_ref, 1)
+    a0, b0, c0 = tangent_halfspaces(obstacle, X_ref, Y_ref, psi_ref, 1, margin=0.0)
+    assert np.array_equal(a, a0) and np.array_equal(c, c0)
+    for i in range(2):
+        one = tangent_halfspace(obstacle, X_ref[i], Y_ref[i], psi_ref[i], 1)
+        assert (one.a, one.b, one.c) == (a[i], b[i], c[i])
+
+
+def test_single_steps_and_times_may_be_any_real_numbers():
+    from fractions import Fraction
+
+    obstacle = Obstacle(30.0, 0.4, 1.2, vx=2.0)
+    one = tangent_halfspace(obstacle, Fraction(24), Fraction(1, 10), Fraction(1, 20), 1, margin=0.3)
+    assert (one.a, one.b, one.c) == astuple_of(tangent_halfspace(obstacle, 24.0, 0.1, 0.05, 1, margin=0.3))
+    at = obstacle.center_at([Fraction(1, 2), 2])
+    assert at.dtype == np.float64 and np.array_equal(at, [[31.0, 0.4], [34.0, 0.4]])
+    margins = tangent_halfspaces(obstacle, np.array([24.0]), np.array([0.1]), np.array([0.0]), 1,
+                                 margin=[Fraction(3, 10)])
+    assert np.array_equal(margins[2], tangent_halfspaces(obstacle, np.array([24.0]), np.array([0.1]),
+                                                         np.array([0.0]), 1, margin=0.3)[2])
+
+
+def astuple_of(h):
+    return h.a, h.b, h.c
+
+
+@pytest.mark.parametrize("symbolic", ["x_obs", "y_obs", "radius", "X_ref", "Y_ref", "psi_ref", "side"])
+def test_tangent_rows_with_one_symbol_among_numbers_are_the_numeric_rows(symbolic):
+    import warnings
+
+    import casadi as ca
+
+    from mpcbook.constraints import tangent_rows
+
+    values = dict(x_obs=30.0, y_obs=0.4, radius=1.5, X_ref=29.0, Y_ref=-0.3, psi_ref=0.2, side=-1)
+    x = ca.SX.sym("x")
+    mixed = {k: (x if k == symbolic else v) for k, v in values.items()}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no NumPy function on a CasADi value
+        rows = tangent_rows(**mixed)
+        e = lateral_error(1.0, 2.0, 0.5, 0.0, x)
+    numeric = tangent_rows(**values)
+    for row, expected in zip(rows, numeric, strict=True):
+        assert float(ca.Function("f", [x], [row])(values[symbolic])) == pytest.approx(expected, rel=1e-14)
+    assert float(ca.Function("e", [x], [e])(0.3)) == pytest.approx(lateral_error(1.0, 2.0, 0.5, 0.0, 0.3), rel=1e-15)
+
+
+def test_where_the_car_meets_an_obstacle_off_the_axes():
+    """The meeting point uses both coordinates of the reference (not its speed column), static or moving."""
+    ts = 0.05
+    t = np.arange(400) * ts
+    reference = np.column_stack([40.0 * np.cos(t / 4), 30.0 + 40.0 * np.sin(t / 4), np.full(400, 10.0),
+                                 np.zeros(400), t / 4 + np.pi / 2, np.full(400, 0.25)])  # an arc at Y ~ 30..70
+    target = 150
+    still = Obstacle(reference[target, 0] * 1.02, reference[target, 1] * 1.02, 1.0)
+    k, c = meeting_point(still, reference)
+    expected = int(np.argmin(np.linalg.norm(reference[:, :2] - still.center, axis=1)))
+    assert k == expected and abs(k - target) <= 2 and np.array_equal(c, still.center)
+    # a moving obstacle crossing the arc: where the car is when the obstacle is nearest
+    crossing = Obstacle(reference[target, 0] - 2.0 * target * ts, reference[target, 1] + 1.0 * target * ts, 1.0,
+                        vx=2.0, vy=-1.0)
+    k, c = meeting_point(crossing, reference, ts)
+    assert k == target and np.allclose(c, reference[target, :2], atol=1e-9)
+    with pytest.raises(ValueError, match=r"needs the reference's sample time ts > 0 .* got ts = 0\.0$"):
+        meeting_point(crossing, reference, 0.0)
+
+
+def test_clearance_of_a_moving_obstacle_off_the_axes():
+    ob = Obstacle(10.0, 20.0, 1.5, vx=1.0, vy=-2.0)
+    t = np.array([0.0, 1.0, 2.0])
+    X, Y = np.array([14.0, 11.0, 12.0]), np.array([23.0, 18.0, 16.0])
+    centre = np.column_stack([10.0 + t, 20.0 - 2.0 * t])
+    distance = np.hypot(X - centre[:, 0], Y - centre[:, 1])
+    assert np.allclose(obstacle_clearance(X, Y, ob, margin=0.25, t=t), distance - 1.75, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match=r"^obstacle_clearance: a moving obstacle needs the time t of each point$"):
+        obstacle_clearance(X, Y, ob)

@@ -30,7 +30,6 @@ own text and ``info["error"]`` an exception's message.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Protocol
 
@@ -91,7 +90,7 @@ class RecedingHorizon:
         u_prev = np.asarray(u_prev, dtype=float)
         totals = {"solver_time_s": 0.0, "qp_iterations_total": 0}
         try:
-            if not math.isfinite(float(z.sum() + u_prev.sum())):
+            if not (np.all(np.isfinite(z)) and np.all(np.isfinite(u_prev))):
                 raise ValueError("measured state or previous input is not finite")
             first = alg.data(k, z, u_prev)
         except Exception as exc:  # noqa: BLE001 - a failed step must not end the loop
@@ -139,8 +138,8 @@ class RecedingHorizon:
                     raise  # the first QP: the caller falls back
                 solution = QPSolution("solver_error", None, None, {"error": str(exc)})
             iterations = it
-            if solution.status not in SOLVED or solution.states is None or not math.isfinite(
-                    float(solution.states.sum() + solution.inputs.sum())):
+            if solution.status not in SOLVED or solution.states is None or not (
+                    np.all(np.isfinite(solution.states)) and np.all(np.isfinite(solution.inputs))):
                 if solution.status in SOLVED:
                     solution = QPSolution("solver_error", None, None,
                                           {**solution.info, "error": "solution is not finite"})

@@ -114,3 +114,12 @@ def test_world_coordinates_objective_constant_and_heading_offset():
 def test_slip_speeds_are_the_scheduled_speeds_at_least_vx_min():
     trust = np.array([[0.5, 9.0, 9.0], [3.0, 9.0, 9.0], [1.0, -9.0, 9.0]])
     np.testing.assert_array_equal(slip_speeds(trust, 1.0), [1.0, 3.0, 1.0])
+
+
+def test_world_coordinates_of_integer_states_and_the_missing_field_named():
+    flat, fields = _stage()
+    qp = StageQP.from_flat(flat, fields)
+    world = qp.to_world(np.zeros((3, 6), dtype=int))
+    assert world.dtype == np.float64 and world[0, 0] == qp.origin[0] and world[2, 1] == qp.origin[1]
+    with pytest.raises(AttributeError, match="^no_such_field$"):
+        _ = qp.no_such_field

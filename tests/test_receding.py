@@ -273,3 +273,54 @@ def test_reset_forgets_the_plan():
     fresh, _, _ = controller()
     np.testing.assert_array_equal(ctrl.step(0, Z0, U0).u, fresh.step(0, Z0, U0).u)
 
+
+
+def test_a_plan_is_applied_only_when_its_status_says_solved():
+    """A backend that returns states with an unsolved status (a certificate, say) is not followed."""
+    def infeasible_with_states(solution):
+        return QPSolution("infeasible", solution.states, solution.inputs, {"solver_status": "primal infeasible"})
+
+    ctrl, primary, _ = controller(dict.fromkeys(range(4), infeasible_with_states), scheduling_iterations=2,
+                                  scheduling_tolerance=1e-12)
+    out = ctrl.step(0, Z0, U0)
+    assert len(primary.calls) == 2  # the QP and its reference retry: neither plan is iterated on
+    assert out.status == "infeasible" and out.info["fallback"] is True
+    np.testing.assert_allclose(out.u, fallback_input(U0, ctrl.problem.mpc), rtol=0, atol=1e-15)
+
+
+def test_a_solution_without_times_counts_nothing():
+    ctrl, primary, _ = controller()
+    inner = primary.inner
+
+    class Silent:
+        name = "silent"
+
+        def solve(self, qp):
+            solution = inner.solve(qp)
+            solution.info.pop("solver_time_s", None)
+            solution.info["iterations"] = None
+            return solution
+
+    ctrl.policy.backend = Silent()
+    info = ctrl.step(0, Z0, U0).info
+    assert info["solver_time_s"] == 0.0 and info["qp_iterations_total"] == 0
+
+
+def test_after_a_failed_step_the_last_qp_is_the_one_tried():
+    ctrl, primary, _ = controller({0: solver_error})
+    out = ctrl.step(0, Z0, U0)
+    assert out.status == "solver_error" and ctrl.last_qp is primary.calls[0][0]
+
+
+def test_the_retry_iterates_its_schedule_from_the_measurement():
+    """The reference retry runs the iterated scheduling too: its second QP is rolled out from z_k."""
+    ctrl, primary, _ = controller({0: infeasible}, scheduling_iterations=2, scheduling_tolerance=1e-12,
+                                  schedule_source="rollout")
+    twin = LPVMPC(ctrl.problem)
+    out = ctrl.step(0, Z0, U0)
+    (_, _), (retry_qp, retry), (second, _) = primary.calls
+    np.testing.assert_array_equal(retry_qp.schedule, twin.algorithm.data(0, Z0, U0, reference=True).schedule)
+    plan = rollout(Z0, retry.inputs, ctrl.problem)
+    np.testing.assert_array_equal(second.schedule, twin.algorithm.data(0, Z0, U0, states=plan,
+                                                                       inputs=retry.inputs).schedule)
+    assert out.info["recovered"] is True and out.info["scheduling_iterations"] == 2

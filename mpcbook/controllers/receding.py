@@ -133,14 +133,14 @@ class RecedingHorizon:
                 if qp is None:
                     qp = alg.data(k, z, u_prev, states=new_states, inputs=new_inputs)
                 solution = self._solve(qp, totals)
-            except Exception as exc:  # noqa: BLE001 - a later iteration failing keeps the last good plan
+            except Exception:  # noqa: BLE001 - a later iteration failing keeps the last good plan
                 if best is None:
                     raise  # the first QP: the caller falls back
-                solution = QPSolution("solver_error", None, None, {"error": str(exc)})
+                solution = None
             iterations = it
-            if solution.status not in SOLVED or solution.states is None or not (
+            if solution is None or solution.status not in SOLVED or solution.states is None or not (
                     np.all(np.isfinite(solution.states)) and np.all(np.isfinite(solution.inputs))):
-                if solution.status in SOLVED:
+                if solution is not None and solution.status in SOLVED:
                     solution = QPSolution("solver_error", None, None,
                                           {**solution.info, "error": "solution is not finite"})
                 if best is None:

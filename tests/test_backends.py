@@ -363,3 +363,26 @@ def test_a_stalled_warm_start_is_restarted_cold(monkeypatch):
     again = readable.solve(qps[-1])
     assert again.status == "optimal" and again.info["cold_restart"]
     assert np.abs(again.states - want.states).max() < 1e-6
+
+
+def test_each_solvers_statuses_map_onto_the_policys():
+    """OSQP's, CVXPY's and DAQP's own codes, by their names: solved, inaccurate, infeasible, anything else."""
+    import cvxpy as cp
+    import osqp
+
+    from mpcbook.controllers.backends.condensed import daqp_status
+    from mpcbook.controllers.backends.cvxpy_qp import cvxpy_status
+    from mpcbook.controllers.backends.osqp_sparse import osqp_status
+
+    S = osqp.SolverStatus
+    osqp_expected = {S.OSQP_SOLVED: "optimal", S.OSQP_SOLVED_INACCURATE: "optimal_inaccurate",
+                     S.OSQP_PRIMAL_INFEASIBLE: "infeasible", S.OSQP_PRIMAL_INFEASIBLE_INACCURATE: "infeasible"}
+    for status in S:
+        assert osqp_status(status.value) == osqp_expected.get(status, "solver_error"), status
+    cvxpy_expected = {cp.OPTIMAL: "optimal", cp.OPTIMAL_INACCURATE: "optimal_inaccurate", cp.INFEASIBLE: "infeasible",
+                      cp.INFEASIBLE_INACCURATE: "infeasible"}
+    for status in (*cvxpy_expected, cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE, cp.SOLVER_ERROR, cp.USER_LIMIT, None):
+        assert cvxpy_status(status) == cvxpy_expected.get(status, "solver_error"), status
+    # DAQP: 1 solved, 2 solved with soft constraints violated, -1 infeasible, -2..-6 failures
+    assert [daqp_status(flag) for flag in (1, 2, -1, -2, -3, -4, -5, -6)] == [
+        "optimal", "optimal", "infeasible"] + ["solver_error"] * 5

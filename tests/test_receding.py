@@ -54,7 +54,7 @@ class Recording:
 
 
 def controller(script=None, backup_script=None, **changes):
-    ctrl = LPVMPC(problem(**changes))
+    ctrl = LPVMPC(problem(**changes), solver="osqp-sparse")  # the policy is the same around every backend
     primary = Recording(ctrl.backend, script)
     ctrl.policy.backend = primary
     backup = None
@@ -109,7 +109,7 @@ def test_integer_measurements_give_the_same_step():
 def test_iterated_scheduling_rebuilds_each_qp_from_the_last_plan():
     """Three QPs, each scheduled on the previous plan (no shift, no relaxation); the changes are recorded."""
     ctrl, primary, _ = controller(scheduling_iterations=3, scheduling_tolerance=1e-12)
-    twin = LPVMPC(ctrl.problem)
+    twin = LPVMPC(ctrl.problem, solver="osqp-sparse")
     out = ctrl.step(0, Z0, U0)
     assert len(primary.calls) == 3 and out.status == "optimal"
     changes = []
@@ -141,7 +141,7 @@ def test_iterated_scheduling_stops_when_the_change_reaches_the_tolerance():
 
 def test_a_rollout_schedule_comes_from_the_nonlinear_model():
     ctrl, primary, _ = controller(scheduling_iterations=2, scheduling_tolerance=1e-12, schedule_source="rollout")
-    twin = LPVMPC(ctrl.problem)
+    twin = LPVMPC(ctrl.problem, solver="osqp-sparse")
     ctrl.step(0, Z0, U0)
     (qp, solution), (second, _) = primary.calls
     plan = rollout(Z0, solution.inputs, ctrl.problem)
@@ -180,7 +180,7 @@ def test_an_exception_in_the_first_qp_is_a_solver_error_with_its_message():
 @pytest.mark.parametrize("retry", [True, False])
 def test_an_infeasible_qp_is_retried_on_the_reference_schedule(retry):
     ctrl, primary, _ = controller({0: infeasible}, reference_retry=retry)
-    twin = LPVMPC(ctrl.problem)
+    twin = LPVMPC(ctrl.problem, solver="osqp-sparse")
     out = ctrl.step(0, Z0, U0)
     if not retry:  # the paper: no retry, the step falls back
         assert len(primary.calls) == 1 and out.status == "infeasible" and out.info["fallback"] is True
@@ -221,7 +221,7 @@ def test_a_failed_backup_leaves_the_solver_error():
 @pytest.mark.parametrize("bad", ["state", "input"])
 def test_a_non_finite_measurement_falls_back_from_a_finite_state(bad):
     ctrl, primary, _ = controller()
-    twin = LPVMPC(ctrl.problem)
+    twin = LPVMPC(ctrl.problem, solver="osqp-sparse")
     z, u_prev = Z0.copy(), U0.copy()
     if bad == "state":
         z[3] = np.nan
@@ -251,7 +251,7 @@ def test_a_solved_step_stores_the_plan_for_the_next_schedule():
     ctrl, primary, _ = controller()
     out = ctrl.step(0, Z0, U0)
     qp, solution = primary.calls[0]
-    twin = LPVMPC(ctrl.problem)
+    twin = LPVMPC(ctrl.problem, solver="osqp-sparse")
     twin.algorithm.accept(qp.to_world(solution.states), solution.inputs)
     np.testing.assert_array_equal(ctrl.algorithm.plan_states, twin.algorithm.plan_states)
     np.testing.assert_array_equal(ctrl.algorithm.plan_inputs, twin.algorithm.plan_inputs)
@@ -316,7 +316,7 @@ def test_the_retry_iterates_its_schedule_from_the_measurement():
     """The reference retry runs the iterated scheduling too: its second QP is rolled out from z_k."""
     ctrl, primary, _ = controller({0: infeasible}, scheduling_iterations=2, scheduling_tolerance=1e-12,
                                   schedule_source="rollout")
-    twin = LPVMPC(ctrl.problem)
+    twin = LPVMPC(ctrl.problem, solver="osqp-sparse")
     out = ctrl.step(0, Z0, U0)
     (_, _), (retry_qp, retry), (second, _) = primary.calls
     np.testing.assert_array_equal(retry_qp.schedule, twin.algorithm.data(0, Z0, U0, reference=True).schedule)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 from mpcbook.arrays import CASADI, NUMPY
 from mpcbook.constraints import Obstacle
 from mpcbook.controllers.algorithm1 import (
+    Algorithm1,
     _linearized_circle,
     _road_direction,
     chord_margin,
@@ -121,3 +123,146 @@ def test_the_road_direction_where_the_car_meets_the_obstacle():
     i = int(np.argmin(np.hypot(reference[:, 0] - 20.0, reference[:, 1] - 5.2)))
     np.testing.assert_allclose(_road_direction(ob, reference, 0.05),
                                [math.cos(reference[i, 4]), math.sin(reference[i, 4])], rtol=0, atol=1e-15)
+
+
+def _winding(**changes):
+    x = np.linspace(0.0, 80.0, 161)
+    return ControlProblem(reference=kinematic_reference(x, 2.0 * np.sin(x / 8.0), 0.05), width_right=2.0,
+                          width_left=3.0, obstacles=(Obstacle(4.0, 1.2, 0.5),), mpc=MPCParams(**changes),
+                          vehicle=VehicleParams(m=1500.0, C_af=120_000.0))
+
+
+Z_OFF = np.array([0.0, -0.6, 12.0, 0.2, 0.1, 0.05])
+U_OFF = np.array([0.01, 0.2])
+
+
+@pytest.mark.parametrize("embedding", ["secant", "ltv"])
+def test_the_numpy_path_under_zoh_is_the_prediction_model_of_its_schedule(embedding):
+    """The QP's model is prediction_models' ZOH model at the schedule it reports, affine term included."""
+    from mpcbook.prediction import prediction_models
+
+    problem = _winding(discretization="zoh", embedding=embedding)
+    alg = Algorithm1(problem)
+    assert alg.kernel is None  # ZOH: the NumPy path
+    qp = alg.data(0, Z_OFF, U_OFF)
+    N = problem.mpc.horizon
+    p = qp.schedule
+    states = np.column_stack([np.zeros((N, 2)), p[:, 0], p[:, 1], p[:, 3], np.full(N, Z_OFF[5])])
+    inputs = np.column_stack([p[:, 2], np.full(N, U_OFF[1])])
+    m = prediction_models(embedding, states, inputs, problem.mpc.ts, anchors=qp.z_ref[:N, 4],
+                          params=problem.vehicle, method="zoh", vx_min=problem.mpc.vx_min)
+    np.testing.assert_allclose(qp.A, m.A, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(qp.B, m.B, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(qp.c, m.c, rtol=1e-12, atol=1e-12)
+    assert qp.c.shape == (N, 6) and np.abs(qp.c).max() > 1e-3  # an affine model: the term matters
+    assert qp.obs_active.dtype == bool and qp.obs_active.any()
+    # the trust region's centre is the schedule, then the plan's last state
+    np.testing.assert_array_equal(qp.trust_states[:N], p[:, [0, 1, 3]])
+    np.testing.assert_array_equal(qp.trust_inputs, p[:, 2])
+    assert qp.trust_states.shape == (N + 1, 3)
+
+
+def test_the_trust_region_violation_is_the_largest_excess_over_its_radii():
+    problem = _winding(trust_region=0.05, trust_region_speed=0.5)
+    alg = Algorithm1(problem)
+    N = problem.mpc.horizon
+    rng_ = np.random.default_rng(4)
+    trust_states = rng_.normal(size=(N + 1, 3))
+    trust_inputs = rng_.normal(size=N)
+    qp = SimpleNamespace(trust_states=trust_states, trust_inputs=trust_inputs)
+    states = rng_.normal(size=(N + 1, 6)) * 5.0
+    states[:, [2, 3, 4]] = trust_states  # on the centre
+    inputs = np.column_stack([trust_inputs, rng_.normal(size=N) * 9.0])  # the acceleration is free
+    assert alg.trust_region_violation(qp, states, inputs) == 0.0
+    within = states.copy()
+    within[3, 2] += 0.4  # inside the 0.5 m/s radius
+    assert alg.trust_region_violation(qp, within, inputs) == 0.0
+    speed = states.copy()
+    speed[2, 3] -= 0.8  # vy 0.3 m/s past its radius
+    assert alg.trust_region_violation(qp, speed, inputs) == pytest.approx(0.3, rel=1e-12)
+    heading = states.copy()
+    heading[N - 1, 4] += 0.25  # psi 0.2 rad past
+    assert alg.trust_region_violation(qp, heading, inputs) == pytest.approx(0.2, rel=1e-12)
+    steer = inputs.copy()
+    steer[1, 0] += 0.12  # delta 0.07 rad past
+    assert alg.trust_region_violation(qp, states, steer) == pytest.approx(0.07, rel=1e-12)
+    ends = states.copy()
+    ends[0, 2] += 9.0  # the first and the last state are not in the trust region
+    ends[N, 2] += 9.0
+    assert alg.trust_region_violation(qp, ends, inputs) == 0.0
+    off = Algorithm1(_winding())
+    assert off.trust_region_violation(qp, speed, steer) == 0.0  # no trust region, no violation
+
+
+def test_the_fallback_rolls_out_the_given_car_with_the_chosen_discretisation():
+    from scipy.linalg import expm
+
+    from mpcbook.lpv import continuous_matrices
+
+    for discretization in ("euler", "zoh"):
+        problem = _winding(discretization=discretization)
+        alg = Algorithm1(problem)
+        u, states, inputs = alg.fallback(Z_OFF, U_OFF)
+        ts = problem.mpc.ts
+        for i in range(problem.mpc.horizon):
+            z = states[i]
+            p = [max(z[2], problem.mpc.vx_min), z[3], inputs[i, 0], z[4]]
+            Ac, Bc = continuous_matrices(p, problem.vehicle)
+            if discretization == "euler":
+                expected = z + ts * (Ac @ z + Bc @ inputs[i])
+            else:
+                M = np.zeros((8, 8))
+                M[:6, :6], M[:6, 6:] = Ac, Bc
+                E = expm(ts * M)
+                expected = E[:6, :6] @ z + E[:6, 6:] @ inputs[i]
+            np.testing.assert_allclose(states[i + 1], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_the_fallback_uses_the_plan_only_when_its_first_input_is_finite():
+    from mpcbook.controllers.base import fallback_input
+
+    problem = _winding()
+    alg = Algorithm1(problem)
+    N = problem.mpc.horizon
+    plan_u = np.tile([0.02, 0.5], (N + 1, 1))
+    plan_u[1, 0] = np.nan  # the shifted plan's first input is not finite; its second is
+    alg.accept(np.tile(Z_OFF, (N + 1, 1)), plan_u[:N])
+    u, _, _ = alg.fallback(Z_OFF, U_OFF)
+    np.testing.assert_allclose(u, fallback_input(U_OFF, problem.mpc), rtol=0, atol=1e-15)
+
+
+def test_the_schedule_change_is_the_largest_difference_from_the_qps_schedule():
+    from mpcbook.controllers.algorithm1 import schedule_change
+
+    schedule = schedule_from_plan(STATES, INPUTS, 1.0)
+    moved = STATES.copy()
+    moved[2, 3] += 0.25
+    qp = SimpleNamespace(schedule=schedule)
+    assert schedule_change(STATES, INPUTS, qp, 1.0) == 0.0
+    assert schedule_change(moved, INPUTS, qp, 1.0) == pytest.approx(0.25, rel=1e-12)
+
+
+def test_the_linearised_circle_near_the_centre_and_without_chords():
+    a, b, c = _linearized_circle(0.3, 0.4, 0.0, 0.0, 1.0, 0.0, False, NUMPY)  # |d| = 0.5 < 1
+    assert (a, b) == pytest.approx((0.6, 0.8), rel=1e-14) and c == pytest.approx(0.5 * (0.5 + 1.0 / 0.5), rel=1e-14)
+    assert np.isfinite(c)  # no travel, no chords: no 0 / 0
+
+
+def test_the_first_step_matrix_takes_entry_zero_of_each_vector():
+    from mpcbook.controllers.algorithm1 import _step_matrix
+
+    M = _step_matrix({(0, 0): np.array([1.0, 2.0, 3.0]), (1, 0): 5.0}, (2, 2))
+    np.testing.assert_array_equal(M, [[1.0, 0.0], [5.0, 0.0]])
+
+
+def test_the_road_direction_of_a_moving_obstacle_is_taken_where_the_car_meets_it():
+    x = np.linspace(0.0, 40.0, 81)
+    reference = kinematic_reference(x, 0.05 * x**2 / 4, 0.05)
+    k = 40
+    moving = Obstacle(reference[k, 0] - 3.0 * k * 0.05, reference[k, 1], 1.0, vx=3.0)  # there at t = k ts
+    from mpcbook.constraints import meeting_point
+
+    i, _ = meeting_point(moving, reference, 0.05)
+    assert i == k
+    np.testing.assert_allclose(_road_direction(moving, reference, 0.05),
+                               [math.cos(reference[k, 4]), math.sin(reference[k, 4])], rtol=0, atol=1e-15)

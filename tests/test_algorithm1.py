@@ -266,3 +266,23 @@ def test_the_road_direction_of_a_moving_obstacle_is_taken_where_the_car_meets_it
     assert i == k
     np.testing.assert_allclose(_road_direction(moving, reference, 0.05),
                                [math.cos(reference[k, 4]), math.sin(reference[k, 4])], rtol=0, atol=1e-15)
+
+
+def test_the_pieces_read_any_real_numbers_as_floats():
+    from fractions import Fraction
+
+    F = np.vectorize(lambda v: Fraction(v).limit_denominator(10**6), otypes=[object])
+    states, inputs, z_ref = F(STATES), F(INPUTS), F(STATES)
+    Sf, If = states.astype(float), inputs.astype(float)
+    for got, want in ((schedule_from_plan(states, inputs, 1.0), schedule_from_plan(Sf, If, 1.0)),
+                      (initial_schedule(states[0], inputs[0], 5, 1.0), initial_schedule(Sf[0], If[0], 5, 1.0)),
+                      (reference_schedule(states[0], inputs[0], z_ref, 1.0),
+                       reference_schedule(Sf[0], If[0], z_ref.astype(float), 1.0))):
+        assert got.dtype == np.float64 and np.array_equal(got, want)
+    problem = _problem("euler")
+    z0 = F(np.array([0.0, 0.0, 10.0, 0.1, 0.05, 0.0]))
+    out = rollout(z0, inputs[:3], problem)
+    assert out.dtype == np.float64 and np.array_equal(out, rollout(z0.astype(float), If[:3], problem))
+    alg = Algorithm1(_winding())
+    u, fallback_states, _ = alg.fallback(F(Z_OFF), U_OFF)
+    assert fallback_states.dtype == np.float64 and np.array_equal(fallback_states[0], Z_OFF.astype(float))

@@ -286,3 +286,12 @@ def test_the_pieces_read_any_real_numbers_as_floats():
     alg = Algorithm1(_winding())
     u, fallback_states, _ = alg.fallback(F(Z_OFF), U_OFF)
     assert fallback_states.dtype == np.float64 and np.array_equal(fallback_states[0], Z_OFF.astype(float))
+
+
+def test_the_trust_region_violation_of_a_one_step_horizon_is_the_steering_excess():
+    """N = 1: no predicted state lies inside the trust region (states 1..N-1 is empty), only the input."""
+    alg = Algorithm1(_winding(horizon=1, trust_region=0.05, trust_region_speed=0.5))
+    qp = SimpleNamespace(trust_states=np.zeros((2, 3)), trust_inputs=np.array([0.1]))
+    states = np.zeros((2, 6))
+    assert alg.trust_region_violation(qp, states, np.array([[0.1, 3.0]])) == 0.0
+    assert alg.trust_region_violation(qp, states, np.array([[0.2, 3.0]])) == pytest.approx(0.05, rel=1e-12)

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-import warnings
 from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
 import pytest
+from casadi_helpers import casadi_only, value_at
 
 from mpcbook.arrays import CASADI, NUMPY
 from mpcbook.constraints import Obstacle
@@ -71,10 +71,9 @@ def test_the_chord_margin_keeps_the_chord_outside_the_disc(L):
     assert math.sqrt((r + m) ** 2 - L**2 / 4) == pytest.approx(r, rel=1e-12)
     np.testing.assert_allclose(chord_margin(r, [L, 2 * L]), [m, chord_margin(r, 2 * L)], rtol=1e-15)
     x = ca.SX.sym("L")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with casadi_only():
         symbolic = chord_margin(r, x)
-    assert float(ca.Function("m", [x], [symbolic])(L)) == pytest.approx(m, rel=1e-14, abs=1e-16)
+    assert value_at(symbolic, x, L) == pytest.approx(m, rel=1e-14, abs=1e-16)
 
 
 @pytest.mark.parametrize("xp", [NUMPY, CASADI])

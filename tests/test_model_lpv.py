@@ -1,11 +1,11 @@
 """The model of eq. (3) and its exact LPV embedding, eq. (12)-(13)."""
 
 import math
-import warnings
 
 import casadi as ca
 import numpy as np
 import pytest
+from casadi_helpers import casadi_only, value_at
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
@@ -280,13 +280,13 @@ def test_lpv_entries_take_any_one_argument_as_a_symbol(which):
     p = [12.0, 0.3, 0.1, 0.7]
     sym = ca.SX.sym("p")
     args = [sym if i == which else v for i, v in enumerate(p)]
-    A_sym, B_sym = lpv_entries(*args)
+    with casadi_only():
+        A_sym, B_sym = lpv_entries(*args)
     A_num, B_num = lpv_entries(*p)
     for sym_entries, num_entries in ((A_sym, A_num), (B_sym, B_num)):
         assert sym_entries.keys() == num_entries.keys()
         for key, value in sym_entries.items():
-            got = float(ca.Function("e", [sym], [ca.SX(value)])(p[which]))
-            assert got == pytest.approx(float(num_entries[key]), rel=1e-15, abs=1e-15), key
+            assert value_at(value, sym, p[which]) == pytest.approx(float(num_entries[key]), rel=1e-15, abs=1e-15), key
 
 
 def test_unknown_discretisation_is_named():
@@ -421,8 +421,7 @@ def test_the_plant_brakes_hold_a_standing_car(vx, a):
     assert np.array_equal(plant_dynamics(z, u, STIFF_CAR), expected)
     zs, us = ca.SX.sym("z", 6), ca.SX.sym("u", 2)
     for args, inputs in (((zs, us), [z, u]), ((ca.DM(z), us), [u]), ((zs, u), [z])):
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # no NumPy function on a CasADi value
+        with casadi_only():
             out = plant_dynamics(*args, STIFF_CAR)
         symbols = [x for x in args if isinstance(x, ca.SX)]
         value = np.asarray(ca.Function("f", symbols, [out])(*inputs)).ravel()
@@ -435,8 +434,7 @@ def test_low_speed_is_max_and_min_of_the_given_band():
     D, k = low_speed(np.array([0.0, 0.5, 2.0, 3.0]), 2.0)
     assert np.array_equal(D, [2.0, 2.0, 2.0, 3.0]) and np.array_equal(k, [0.0, 0.25, 1.0, 1.0])
     x = ca.SX.sym("vx")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # CasADi's max and min, not NumPy's on a symbol
+    with casadi_only():  # CasADi's max and min, not NumPy's on a symbol
         D, k = low_speed(x, 2.0)
     f = ca.Function("f", [x], [D, k])
     for v in (0.0, 0.5, 3.0):
@@ -448,13 +446,11 @@ def test_eq3_with_one_symbol_among_numbers_is_the_numeric_eq3(symbolic):
     values = [3.0, -1.0, 0.7, 0.3, 0.6, 0.2, 0.07, -1.0]  # z, u; vx inside the band of v_low = 2
     x = ca.SX.sym("x")
     mixed = [x if i == symbolic else v for i, v in enumerate(values)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with casadi_only():
         rows = rhs(mixed[:6], mixed[6:], STIFF_CAR)
     numeric = rhs(values[:6], values[6:], STIFF_CAR)
     for row, expected in zip(rows, numeric, strict=True):
-        got = float(ca.Function("f", [x], [ca.SX(row)])(values[symbolic]))
-        assert got == pytest.approx(expected, rel=1e-14, abs=1e-14)
+        assert value_at(row, x, values[symbolic]) == pytest.approx(expected, rel=1e-14, abs=1e-14)
 
 
 def test_eq3_of_numpy_arrays_is_numpy_arrays():

@@ -1,11 +1,11 @@
 """The prediction models of mpcbook.prediction: exactness, first-order accuracy, discretisation."""
 
 import math
-import warnings
 
 import casadi as ca
 import numpy as np
 import pytest
+from casadi_helpers import casadi_only, value_at
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
@@ -340,18 +340,16 @@ def test_bad_schedules_get_their_exact_message(call, message):
 def test_one_symbol_among_numbers_gives_the_numeric_model(name, symbolic):
     """Any single entry may be a CasADi symbol: every operation then takes CasADi's namespace.
 
-    A NumPy function called on a CasADi value only warns (CasADi's legacy behaviour, announced to
-    change), so warnings are errors here.
+    A NumPy function called on a CasADi value only warns, so warnings are errors here (:func:`casadi_only`).
     """
     values = [5.0, -3.0, 1.4, 0.3, 0.6, 0.2, 0.07, 0.4, 0.25]  # z, u, anchor; vx inside the band of v_low = 2
     x = ca.SX.sym("x")
     mixed = [x if i == symbolic else v for i, v in enumerate(values)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with casadi_only():
         A, B, c = model_entries(name, mixed[:6], mixed[6:8], mixed[8], OTHER_CAR)
     An, Bn, cn = model_entries(name, values[:6], values[6:8], values[8], OTHER_CAR)
     for entries, numeric in ((A, An), (B, Bn), (c, cn)):
         assert entries.keys() == numeric.keys()
         for key, entry in entries.items():
-            got = float(ca.Function("f", [x], [ca.SX(entry)])(values[symbolic]))
-            assert got == pytest.approx(float(numeric[key]), rel=1e-14, abs=1e-14), (name, key)
+            expected = pytest.approx(float(numeric[key]), rel=1e-14, abs=1e-14)
+            assert value_at(entry, x, values[symbolic]) == expected, (name, key)

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from casadi_helpers import casadi_only, value_at
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -287,7 +288,8 @@ def test_single_steps_and_times_may_be_any_real_numbers():
 
     obstacle = Obstacle(30.0, 0.4, 1.2, vx=2.0)
     one = tangent_halfspace(obstacle, Fraction(24), Fraction(1, 10), Fraction(1, 20), 1, margin=0.3)
-    assert (one.a, one.b, one.c) == astuple_of(tangent_halfspace(obstacle, 24.0, 0.1, 0.05, 1, margin=0.3))
+    same = tangent_halfspace(obstacle, 24.0, 0.1, 0.05, 1, margin=0.3)
+    assert (one.a, one.b, one.c) == (same.a, same.b, same.c)
     at = obstacle.center_at([Fraction(1, 2), 2])
     assert at.dtype == np.float64 and np.array_equal(at, [[31.0, 0.4], [34.0, 0.4]])
     margins = tangent_halfspaces(obstacle, np.array([24.0]), np.array([0.1]), np.array([0.0]), 1,
@@ -296,14 +298,8 @@ def test_single_steps_and_times_may_be_any_real_numbers():
                                                          np.array([0.0]), 1, margin=0.3)[2])
 
 
-def astuple_of(h):
-    return h.a, h.b, h.c
-
-
 @pytest.mark.parametrize("symbolic", ["x_obs", "y_obs", "radius", "X_ref", "Y_ref", "psi_ref", "side"])
 def test_tangent_rows_with_one_symbol_among_numbers_are_the_numeric_rows(symbolic):
-    import warnings
-
     import casadi as ca
 
     from mpcbook.constraints import tangent_rows
@@ -311,14 +307,13 @@ def test_tangent_rows_with_one_symbol_among_numbers_are_the_numeric_rows(symboli
     values = dict(x_obs=30.0, y_obs=0.4, radius=1.5, X_ref=29.0, Y_ref=-0.3, psi_ref=0.2, side=-1)
     x = ca.SX.sym("x")
     mixed = {k: (x if k == symbolic else v) for k, v in values.items()}
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no NumPy function on a CasADi value
+    with casadi_only():
         rows = tangent_rows(**mixed)
         e = lateral_error(1.0, 2.0, 0.5, 0.0, x)
     numeric = tangent_rows(**values)
     for row, expected in zip(rows, numeric, strict=True):
-        assert float(ca.Function("f", [x], [row])(values[symbolic])) == pytest.approx(expected, rel=1e-14)
-    assert float(ca.Function("e", [x], [e])(0.3)) == pytest.approx(lateral_error(1.0, 2.0, 0.5, 0.0, 0.3), rel=1e-15)
+        assert value_at(row, x, values[symbolic]) == pytest.approx(expected, rel=1e-14)
+    assert value_at(e, x, 0.3) == pytest.approx(lateral_error(1.0, 2.0, 0.5, 0.0, 0.3), rel=1e-15)
 
 
 def test_where_the_car_meets_an_obstacle_off_the_axes():

@@ -16,7 +16,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["NUMPY", "CASADI", "namespace", "is_symbolic"]
+__all__ = ["NUMPY", "CASADI", "namespace", "is_symbolic", "is_casadi"]
 
 #: Below this |e|, sin(e) / e is evaluated by its Taylor series (error below 1e-19).
 _SINC_SERIES = 1e-3
@@ -25,6 +25,11 @@ _SINC_SERIES = 1e-3
 def is_symbolic(x: Any) -> bool:
     """Whether ``x`` is a CasADi symbol or expression (``SX``/``MX``)."""
     return isinstance(x, (ca.SX, ca.MX))
+
+
+def is_casadi(x: Any) -> bool:
+    """Whether ``x`` is any CasADi matrix: a symbol or expression, or a number (``DM``)."""
+    return isinstance(x, (ca.SX, ca.MX, ca.DM))
 
 
 class _NumPy:

@@ -23,7 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .arrays import CASADI, NUMPY
+from .arrays import CASADI, NUMPY, is_casadi, is_symbolic
 from .params import VehicleParams
 
 __all__ = [
@@ -116,7 +116,7 @@ def low_speed(vx: Any, v_low: float) -> tuple[Any, Any]:
     """
     if isinstance(vx, (int, float, np.floating)) and isinstance(v_low, (int, float)):
         return (float(vx), 1.0) if vx >= v_low else (float(v_low), float(vx) / v_low)
-    xp = CASADI if isinstance(vx, (ca.SX, ca.MX, ca.DM)) else NUMPY  # as rhs: a CasADi number is CasADi's
+    xp = CASADI if is_casadi(vx) else NUMPY  # as rhs: a CasADi number is CasADi's
     # max and min, not a branch: exact above v_low (vx, and vx / v_low >= 1 gives 1), derivatives 1 and 0 there,
     # and a CasADi expression that SymPy reads (chapter 2)
     return xp.maximum(vx, v_low), xp.minimum(vx / v_low, 1.0)
@@ -160,7 +160,7 @@ def dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
     Equation (3f) has no ``cos(delta)``, as in the paper (docs/paper-notes.md, yaw-equation).
     """
     rows = rhs(z, u, params)
-    if isinstance(z, (ca.SX, ca.MX, ca.DM)) or isinstance(u, (ca.SX, ca.MX)):
+    if is_casadi(z) or is_symbolic(u):
         return ca.vertcat(*rows)
     return np.array(rows, dtype=float)
 
@@ -174,7 +174,7 @@ def rhs(z: Any, u: Any, params: VehicleParams | None = None) -> tuple:
     horizon at once and stays written in one place.
     """
     p = params or _DEFAULT
-    lib = ca if any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in (z[4], u[0])) else np
+    lib = ca if is_casadi(z[4]) or is_casadi(u[0]) else np
     vx, vy, psi, omega = z[2], z[3], z[4], z[5]
     delta, a = u[0], u[1]
     F_yf, F_yr = tyre_forces(z, u, p)
@@ -233,7 +233,7 @@ def plant_dynamics(z: Any, u: Any, params: VehicleParams | None = None) -> Any:
     params : VehicleParams, optional
         Table I when ``None``.
     """
-    if isinstance(z, (ca.SX, ca.MX, ca.DM)) or isinstance(u, (ca.SX, ca.MX)):
+    if is_casadi(z) or is_symbolic(u):
         a = u[1]
         held = ca.fmax(a, a * ca.fmin(1.0, ca.fmax(z[2], 0.0) / BRAKE_HOLD_SPEED))
         return dynamics(z, ca.vertcat(u[0], held), params)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import clarabel
@@ -55,6 +56,20 @@ def replay(name, steps=120, **changes):
         z, u = out.predicted_states[1], out.u
 
 
+@functools.cache
+def _replayed(name, steps, changes):
+    ctrl, pairs = None, []
+    for _, ctrl, out in replay(name, steps, **dict(changes)):
+        pairs.append((ctrl.last_qp, out))
+    return ctrl, tuple(pairs)
+
+
+def replayed(steps=75, **changes):
+    """``replay`` on paper-obstacle, run once per option set for this file's tests: the controller and each
+    step's (QP, output). Every step builds a new QP and the tests only read them."""
+    return _replayed("paper-obstacle", steps, tuple(sorted(changes.items())))
+
+
 OPTION_SETS = [
     {"obstacle_constraint": "soft"},
     {"obstacle_constraint": "hard"},
@@ -74,10 +89,10 @@ SLIP = {"slip_limit": 0.025, "horizon": 16}
 def test_sparse_qp_solved_by_clarabel_equals_the_readable_qp(changes):
     """The hand-assembled sparse QP, solved by Clarabel's own API, is the readable QP: same plan to 1e-6."""
     sparse, checked, seen_active = None, 0, False
-    for _, ctrl, out in replay("paper-obstacle", steps=75, **changes):
+    ctrl, steps = replayed(**changes)
+    for qp, out in steps:
         if out.status != "optimal":
             continue
-        qp = ctrl.last_qp
         sparse = sparse or SparseQP(ctrl.algorithm.layout)
         x, obj = solve_with_clarabel(*sparse.matrices(qp))
         z, u, _ = sparse.split(x)
@@ -94,12 +109,12 @@ def test_sparse_qp_solved_by_clarabel_equals_the_readable_qp(changes):
 def test_sparse_osqp_backend_gives_the_readable_plan(changes):
     """Against the readable problem solved by Clarabel (interior point, 1e-9): OSQP through CVXPY once stops
     at its iteration cap with "solved inaccurate" on the soft trust region (4e-5 off), so it is no reference."""
-    sparse = reference = None
-    for _, ctrl, _ in replay("paper-obstacle", steps=70, **changes):
-        layout = ctrl.algorithm.layout
-        sparse = sparse or SparseOSQPBackend(layout, ctrl.problem.mpc.solver_tolerance)
-        reference = reference or CvxpyBackend(layout, "clarabel")
-        res, want = sparse.solve(ctrl.last_qp), reference.solve(ctrl.last_qp)
+    ctrl, steps = replayed(**changes)
+    layout = ctrl.algorithm.layout
+    sparse = SparseOSQPBackend(layout, ctrl.problem.mpc.solver_tolerance)
+    reference = CvxpyBackend(layout, "clarabel")
+    for qp, _ in steps:
+        res, want = sparse.solve(qp), reference.solve(qp)
         assert res.status == want.status == "optimal"
         assert np.abs(res.states - want.states).max() < 1e-6
         assert np.abs(res.inputs - want.inputs).max() < 1e-6
@@ -175,14 +190,13 @@ def test_matrix_condensing_equals_the_scalar_one(monkeypatch):
     (SX): the same H, f, G, bounds and prediction, to rounding, on the QPs of a closed loop."""
     import mpcbook.controllers.backends.condensed as condensed
 
-    scalar, matrix, checked = None, None, 0
-    for _, ctrl, out in replay("paper-obstacle", steps=60):
-        qp = ctrl.last_qp
-        if scalar is None:
-            scalar = condensed.CondensedQP(ctrl.algorithm.layout)
-            monkeypatch.setattr(condensed, "FUSED_HORIZON", 0)
-            matrix = condensed.CondensedQP(ctrl.algorithm.layout)
-            assert scalar.symbol is not matrix.symbol
+    checked = 0
+    ctrl, steps = replayed()
+    scalar = condensed.CondensedQP(ctrl.algorithm.layout)
+    monkeypatch.setattr(condensed, "FUSED_HORIZON", 0)
+    matrix = condensed.CondensedQP(ctrl.algorithm.layout)
+    assert scalar.symbol is not matrix.symbol
+    for qp, out in steps[:60]:
         a, b = scalar.fill(qp), matrix.fill(qp)
         for x, y in zip(a[:5], b[:5], strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * (1 + np.abs(x).max()))
@@ -339,7 +353,7 @@ def test_sparse_backend_reports_an_infeasible_qp_and_falls_back_like_the_readabl
 
 def test_a_stalled_warm_start_is_restarted_cold(monkeypatch):
     """Both OSQP backends: a warm solve that stops at the iteration cap is re-solved once from a fresh setup."""
-    qps = [ctrl.last_qp for _, ctrl, _ in replay("paper-obstacle", steps=62)]
+    qps = [qp for qp, _ in replayed()[1][:62]]
     layout = Algorithm1(load_scenario("paper-obstacle").control_problem()).layout
     readable, sparse = CvxpyBackend(layout), SparseOSQPBackend(layout)
     for qp in qps[:-1]:

@@ -153,18 +153,17 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .advice import discretization_warning, horizon_warning, lpvmpc_speed_warning
+    from .controllers.base import LPVMPC_SOLVERS, NMPC_SOLVERS
     from .scenario import load_scenario
     from .simulate import simulate
 
+    allowed = LPVMPC_SOLVERS if args.controller == "lpvmpc" else NMPC_SOLVERS
+    if args.solver is not None and args.solver not in allowed:  # before the scenario is read and analysed
+        raise UsageError(f"mpcbook simulate: --solver {args.solver} is not one of the {args.controller}'s "
+                         f"({', '.join(allowed)})")
     scenario = load_scenario(args.scenario)
     if args.steps is not None:
         scenario = scenario.with_steps(args.steps)
-    from .controllers.base import LPVMPC_SOLVERS, NMPC_SOLVERS
-
-    allowed = LPVMPC_SOLVERS if args.controller == "lpvmpc" else NMPC_SOLVERS
-    if args.solver is not None and args.solver not in allowed:
-        raise UsageError(f"mpcbook simulate: --solver {args.solver} is not one of the {args.controller}'s "
-                         f"({', '.join(allowed)})")
     out_dir = Path(args.out) if args.out else Path("results") / f"{scenario.name}-{args.controller}"
     short_horizon = horizon_warning(scenario)
     warnings = [discretization_warning(scenario), short_horizon]

@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.integrate import cumulative_trapezoid
 
 __all__ = [
     "kinematic_reference",
@@ -156,6 +155,8 @@ def paper_sine_road(amplitude: float = PAPER_SINE["amplitude"],
     x, y : numpy.ndarray, shape (n_points,)
         Non-equidistant points along the sine, m.
     """
+    from scipy.integrate import cumulative_trapezoid  # here: the command line's parser imports this module
+
     k = 2.0 * math.pi / wavelength
     # arc length s(X) on a fine grid, then X(s) by interpolation
     X_fine = np.linspace(0.0, 2.0 * wavelength, 200_001)

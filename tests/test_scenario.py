@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mpcbook.cli import main
 from mpcbook.scenario import ScenarioError, builtin_scenarios, load_scenario, road_band_box
 
 GOOD = """
@@ -129,14 +130,27 @@ def _cli(*args, cwd=None):
 
 
 @pytest.mark.parametrize("label,mutate,field", _mutations()[::3], ids=[m[0] for m in _mutations()[::3]])
-def test_simulate_exits_2_with_one_line_and_no_traceback(tmp_path, label, mutate, field):
+def test_simulate_exits_2_with_one_line_and_no_traceback(tmp_path, monkeypatch, capsys, label, mutate, field):
+    """The command's own entry point, in this process (the one below runs it as a process)."""
     f = tmp_path / "bad.toml"
     f.write_text(mutate(_good_text()))
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", str(f), "--controller", "lpvmpc"]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert str(f) in lines[0] and field in lines[0]
+    assert not (tmp_path / "results").exists()
+
+
+def test_an_invalid_scenario_file_exits_2_from_the_console_command(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text(_good_text().replace("x = [0.00, 0.50", "x = [0.00, 0.00"))
     proc = _cli("simulate", str(f), "--controller", "lpvmpc", cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr
-    assert str(f) in lines[0] and field in lines[0]
+    assert str(f) in lines[0] and "road.x" in lines[0]
     assert not (tmp_path / "results").exists()
 
 

@@ -294,3 +294,41 @@ def test_the_trust_region_violation_of_a_one_step_horizon_is_the_steering_excess
     states = np.zeros((2, 6))
     assert alg.trust_region_violation(qp, states, np.array([[0.1, 3.0]])) == 0.0
     assert alg.trust_region_violation(qp, states, np.array([[0.2, 3.0]])) == pytest.approx(0.05, rel=1e-12)
+
+
+def _entries(rng_, shape, n_steps):
+    """Random model entries as Algorithm 1 keeps them: some vectors over the steps, some constants."""
+    out = {}
+    for index in np.ndindex(*shape):
+        if rng_.random() < 0.6:
+            out[index if len(shape) > 1 else index[0]] = (rng_.uniform(-2, 2, n_steps) if rng_.random() < 0.7
+                                                          else float(rng_.uniform(-2, 2)))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_first_predicted_position_is_one_step_of_the_model_from_the_measurement(seed):
+    """The path margin's ``(X_1, Y_1)``: under ZOH the exact discretisation of the continuous entries
+    (SciPy's expm of the augmented matrix, affine term included), else the discrete entries' sum."""
+    from scipy.linalg import expm
+
+    from mpcbook.controllers.algorithm1 import _step_matrix
+
+    g = np.random.default_rng(seed)
+    alg = Algorithm1(_winding(discretization="zoh"))
+    ts, n_steps = alg.problem.mpc.ts, 3
+    A, B = _entries(g, (6, 6), n_steps), _entries(g, (6, 2), n_steps)
+    c = {r: g.uniform(-3, 3, n_steps) for r in range(6) if r != 1}  # a row without an affine term
+    z = g.uniform(-2, 2, 6)
+    ubar = [g.uniform(-0.5, 0.5, n_steps), g.uniform(-3, 3, n_steps)]
+    u0 = np.array([ubar[0][0], ubar[1][0]])
+    A0, B0 = _step_matrix(A, (6, 6)), _step_matrix(B, (6, 2))
+    c0 = np.array([c[r][0] if r in c else 0.0 for r in range(6)])
+    M = np.zeros((9, 9))
+    M[:6, :6], M[:6, 6:8], M[:6, 8] = A0, B0, c0
+    z1 = expm(ts * M)[:6] @ np.r_[z, u0, 1.0]
+    X, Y = alg._first_position(A, B, c, z, ubar, discrete=False)
+    np.testing.assert_allclose([X, Y], z1[:2], rtol=1e-12, atol=1e-12)
+    assert abs(X - Y) > 1e-3  # the two coordinates are different rows
+    X, Y = alg._first_position(A, B, c, z, ubar, discrete=True)
+    np.testing.assert_allclose([X, Y], (A0 @ z + B0 @ u0 + c0)[:2], rtol=1e-13, atol=1e-13)

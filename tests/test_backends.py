@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import functools
+import warnings
 from pathlib import Path
 
 import clarabel
 import numpy as np
+import osqp
 import pytest
 import scipy.sparse as sp
 
@@ -14,6 +16,7 @@ from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
 from mpcbook.controllers.backends import BACKENDS, CvxpyBackend, SparseOSQPBackend, make_backend
 from mpcbook.controllers.backends.condensed import MAX_CONDITION, input_block_condition
+from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
@@ -400,3 +403,78 @@ def test_each_solvers_statuses_map_onto_the_policys():
     # DAQP: 1 solved, 2 solved with soft constraints violated, -1 infeasible, -2..-6 failures
     assert [daqp_status(flag) for flag in (1, 2, -1, -2, -3, -4, -5, -6)] == [
         "optimal", "optimal", "infeasible"] + ["solver_error"] * 5
+
+
+class RecordingOSQP(osqp.OSQP):
+    """OSQP that keeps each setup's settings and each solve's result; ``unpolish`` marks the next
+    warm solve's result as unpolished (``status_polish = -1``), as OSQP reports a polish that failed."""
+
+    setups: list = []
+    results: list = []
+    unpolish = False
+
+    def setup(self, *args, **settings):
+        RecordingOSQP.setups.append(settings)
+        self.warm = False
+        return super().setup(*args, **settings)
+
+    def solve(self, **kwargs):
+        res = super().solve(**kwargs)
+        if self.warm and RecordingOSQP.unpolish:
+            res.info.status_polish, RecordingOSQP.unpolish = -1, False
+        self.warm = True
+        RecordingOSQP.results.append(res)
+        return res
+
+
+@pytest.fixture
+def recorded(monkeypatch):
+    """Two QPs of paper-obstacle's first samples, and the sparse backend on a recording OSQP; warnings fail."""
+    monkeypatch.setattr(osqp, "OSQP", RecordingOSQP)
+    monkeypatch.setattr(RecordingOSQP, "setups", [])
+    monkeypatch.setattr(RecordingOSQP, "results", [])
+    sc = load_scenario("paper-obstacle")
+    alg = Algorithm1(sc.control_problem())
+    z = sc.initial_state
+    qps = [alg.data(0, z, np.zeros(2)), alg.data(1, z + np.array([0.6, 0.05, 0.0, 0.0, 0.0, 0.0]), np.zeros(2))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # among them OSQP's for a solve that leaves raise_error to its default
+        yield SparseOSQPBackend(alg.layout, 1e-7), qps
+
+
+def test_the_sparse_backend_reports_osqps_own_figures_and_warm_starts(recorded, capfd):
+    backend, (qp0, qp1) = recorded
+    first, again, second = backend.solve(qp0), backend.solve(qp0), backend.solve(qp1)
+    assert RecordingOSQP.setups == [{"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": OSQP_MAX_ITER, "polishing": True,
+                                     "warm_starting": True, "verbose": False}]
+    assert capfd.readouterr().out == ""  # not verbose
+    for sol, res, cold in zip((first, again, second), RecordingOSQP.results, (True, False, False), strict=True):
+        assert sol.status == "optimal" and res.info.status == "solved"
+        assert sol.info["solver_status"] == "solved" and sol.info["cold_restart"] is cold
+        assert sol.info["iterations"] == res.info.iter and sol.info["solver_time_s"] == res.info.run_time
+    # warm-started from its own solution, the same QP takes fewer ADMM iterations than from cold
+    assert again.info["iterations"] < first.info["iterations"]
+    np.testing.assert_allclose(again.states, first.states, rtol=0, atol=1e-6)
+
+
+def test_an_unpolished_warm_solve_is_restarted_cold_and_both_solver_times_count(recorded):
+    backend, (qp0, qp1) = recorded
+    backend.solve(qp0)
+    RecordingOSQP.unpolish = True
+    sol = backend.solve(qp1)
+    warm, cold = RecordingOSQP.results[1:]
+    assert warm.info.status_polish == -1 and len(RecordingOSQP.setups) == 2
+    assert sol.status == "optimal" and sol.info["cold_restart"] is True
+    assert sol.info["solver_time_s"] == pytest.approx(warm.info.run_time + cold.info.run_time, rel=1e-12)
+    assert sol.info["iterations"] == cold.info.iter
+
+
+def test_a_cold_restart_that_stalls_too_is_reported_not_raised(recorded):
+    backend, (qp0, qp1) = recorded
+    assert backend.solve(qp0).status == "optimal"
+    backend.settings["max_iter"] = 1  # the restart's setup
+    backend._osqp.update_settings(max_iter=1)  # and the persistent solver's
+    sol = backend.solve(qp1)
+    assert len(RecordingOSQP.setups) == 2 and RecordingOSQP.setups[1]["max_iter"] == 1
+    assert sol.status == "solver_error" and sol.states is None and sol.inputs is None
+    assert sol.info["cold_restart"] is True and sol.info["solver_status"] == RecordingOSQP.results[-1].info.status

@@ -406,23 +406,22 @@ def test_each_solvers_statuses_map_onto_the_policys():
 
 
 class RecordingOSQP(osqp.OSQP):
-    """OSQP that keeps each setup's settings and each solve's result; ``unpolish`` marks the next
-    warm solve's result as unpolished (``status_polish = -1``), as OSQP reports a polish that failed."""
+    """OSQP that keeps each setup's settings and each solve's result; ``edit``, when set, changes the
+    next solve's result once (as OSQP would report another outcome)."""
 
     setups: list = []
     results: list = []
-    unpolish = False
+    edit = None
 
     def setup(self, *args, **settings):
         RecordingOSQP.setups.append(settings)
-        self.warm = False
         return super().setup(*args, **settings)
 
     def solve(self, **kwargs):
         res = super().solve(**kwargs)
-        if self.warm and RecordingOSQP.unpolish:
-            res.info.status_polish, RecordingOSQP.unpolish = -1, False
-        self.warm = True
+        if RecordingOSQP.edit is not None:
+            RecordingOSQP.edit(res)
+            RecordingOSQP.edit = None
         RecordingOSQP.results.append(res)
         return res
 
@@ -433,6 +432,7 @@ def recorded(monkeypatch):
     monkeypatch.setattr(osqp, "OSQP", RecordingOSQP)
     monkeypatch.setattr(RecordingOSQP, "setups", [])
     monkeypatch.setattr(RecordingOSQP, "results", [])
+    monkeypatch.setattr(RecordingOSQP, "edit", None)
     sc = load_scenario("paper-obstacle")
     alg = Algorithm1(sc.control_problem())
     z = sc.initial_state
@@ -460,7 +460,11 @@ def test_the_sparse_backend_reports_osqps_own_figures_and_warm_starts(recorded, 
 def test_an_unpolished_warm_solve_is_restarted_cold_and_both_solver_times_count(recorded):
     backend, (qp0, qp1) = recorded
     backend.solve(qp0)
-    RecordingOSQP.unpolish = True
+
+    def unpolished(res):
+        res.info.status_polish = -1  # OSQP's code for a polish that failed
+
+    RecordingOSQP.edit = unpolished
     sol = backend.solve(qp1)
     warm, cold = RecordingOSQP.results[1:]
     assert warm.info.status_polish == -1 and len(RecordingOSQP.setups) == 2
@@ -478,3 +482,23 @@ def test_a_cold_restart_that_stalls_too_is_reported_not_raised(recorded):
     assert len(RecordingOSQP.setups) == 2 and RecordingOSQP.setups[1]["max_iter"] == 1
     assert sol.status == "solver_error" and sol.states is None and sol.inputs is None
     assert sol.info["cold_restart"] is True and sol.info["solver_status"] == RecordingOSQP.results[-1].info.status
+
+
+def test_an_inaccurate_solve_keeps_its_plan_and_a_solved_one_with_a_non_finite_plan_is_an_error(recorded):
+    backend, (qp0, _) = recorded
+
+    def inaccurate(res):
+        res.info.status_val, res.info.status = osqp.SolverStatus.OSQP_SOLVED_INACCURATE, "solved inaccurate"
+
+    def non_finite(res):
+        res.x[3] = np.nan
+
+    RecordingOSQP.edit = inaccurate
+    sol = backend.solve(qp0)  # a cold solve: no restart
+    assert sol.status == "optimal_inaccurate" and sol.info["solver_status"] == "solved inaccurate"
+    assert np.isfinite(sol.states).all() and sol.inputs.shape == (qp0.B.shape[0], 2)
+    backend._osqp = None  # the next solve sets up again, cold
+    RecordingOSQP.edit = non_finite
+    sol = backend.solve(qp0)
+    assert RecordingOSQP.results[-1].info.status == "solved"
+    assert sol.status == "solver_error" and sol.states is None and sol.inputs is None

@@ -12,6 +12,7 @@ import osqp
 import pytest
 import scipy.sparse as sp
 
+from mpcbook.constraints import Obstacle
 from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
 from mpcbook.controllers.backends import BACKENDS, CvxpyBackend, SparseOSQPBackend, make_backend
@@ -121,6 +122,7 @@ def test_sparse_osqp_backend_gives_the_readable_plan(changes):
         assert res.status == want.status == "optimal"
         assert np.abs(res.states - want.states).max() < 1e-6
         assert np.abs(res.inputs - want.inputs).max() < 1e-6
+        assert abs(res.info["max_slack"] - want.info["max_slack"]) < 1e-6
 
 
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.
@@ -337,6 +339,7 @@ def test_sparse_backend_without_obstacles_and_infinite_box():
     a, b = readable.step(0, z0, np.zeros(2)), sparse.step(0, z0, np.zeros(2))
     assert sparse.backend.qp.n == 6 * 9 + 2 * 8
     assert a.status == b.status == "optimal"
+    assert a.info["max_slack"] == b.info["max_slack"] == 0.0  # no obstacle, no slack
     assert np.abs(a.predicted_states - b.predicted_states).max() < 1e-6
 
 
@@ -502,3 +505,22 @@ def test_an_inaccurate_solve_keeps_its_plan_and_a_solved_one_with_a_non_finite_p
     sol = backend.solve(qp0)
     assert RecordingOSQP.results[-1].info.status == "solved"
     assert sol.status == "solver_error" and sol.states is None and sol.inputs is None
+
+
+def test_two_obstacles_across_a_soft_road_give_both_backends_the_same_slack_and_objective():
+    """Two discs wider than the road (soft mode): the slack is metres, not zero, and the sparse backend
+    reports the readable problem's largest slack and objective (constant included)."""
+    x = np.linspace(0.0, 60.0, 121)
+    problem = ControlProblem(reference=kinematic_reference(x, 0 * x, 0.05), width_right=2.0, width_left=2.0,
+                             obstacles=(Obstacle(5.0, 0.3, 2.5), Obstacle(6.0, -0.4, 2.5)),
+                             mpc=MPCParams(obstacle_constraint="soft"))
+    alg = Algorithm1(problem)
+    qp = alg.data(0, np.array([0.0, 0.0, 12.0, 0.0, 0.0, 0.0]), np.zeros(2))
+    assert qp.obs_active.all()
+    got = SparseOSQPBackend(alg.layout, problem.mpc.solver_tolerance).solve(qp)
+    want = CvxpyBackend(alg.layout, "clarabel").solve(qp)
+    assert got.status == want.status == "optimal"
+    assert want.info["max_slack"] > 1.0
+    assert got.info["max_slack"] == pytest.approx(want.info["max_slack"], rel=1e-6)
+    assert got.info["objective"] == pytest.approx(want.info["objective"], rel=1e-6)
+    assert np.abs(got.states - want.states).max() < 1e-6

@@ -451,9 +451,9 @@ def test_the_sparse_backend_reports_osqps_own_figures_and_warm_starts(recorded, 
     assert RecordingOSQP.setups == [{"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": OSQP_MAX_ITER, "polishing": True,
                                      "warm_starting": True, "verbose": False}]
     assert capfd.readouterr().out == ""  # not verbose
-    for sol, res, cold in zip((first, again, second), RecordingOSQP.results, (True, False, False), strict=True):
+    for sol, res in zip((first, again, second), RecordingOSQP.results, strict=True):
         assert sol.status == "optimal" and res.info.status == "solved"
-        assert sol.info["solver_status"] == "solved" and sol.info["cold_restart"] is cold
+        assert sol.info["solver_status"] == "solved" and sol.info["cold_restart"] is False
         assert sol.info["iterations"] == res.info.iter and sol.info["solver_time_s"] == res.info.run_time
     # warm-started from its own solution, the same QP takes fewer ADMM iterations than from cold
     assert again.info["iterations"] < first.info["iterations"]
@@ -507,9 +507,10 @@ def test_an_inaccurate_solve_keeps_its_plan_and_a_solved_one_with_a_non_finite_p
     assert sol.status == "solver_error" and sol.states is None and sol.inputs is None
 
 
-def test_two_obstacles_across_a_soft_road_give_both_backends_the_same_slack_and_objective():
-    """Two discs wider than the road (soft mode): the slack is metres, not zero, and the sparse backend
-    reports the readable problem's largest slack and objective (constant included)."""
+def test_two_obstacles_across_a_soft_road_give_every_backend_the_same_slack_and_objective():
+    """Two discs wider than the road (soft mode): the slack is metres, not zero, and every backend and
+    both readable forms report the same plan, largest slack and objective (constant included), each
+    with its solver's own status text."""
     x = np.linspace(0.0, 60.0, 121)
     problem = ControlProblem(reference=kinematic_reference(x, 0 * x, 0.05), width_right=2.0, width_left=2.0,
                              obstacles=(Obstacle(5.0, 0.3, 2.5), Obstacle(6.0, -0.4, 2.5)),
@@ -517,10 +518,44 @@ def test_two_obstacles_across_a_soft_road_give_both_backends_the_same_slack_and_
     alg = Algorithm1(problem)
     qp = alg.data(0, np.array([0.0, 0.0, 12.0, 0.0, 0.0, 0.0]), np.zeros(2))
     assert qp.obs_active.all()
-    got = SparseOSQPBackend(alg.layout, problem.mpc.solver_tolerance).solve(qp)
     want = CvxpyBackend(alg.layout, "clarabel").solve(qp)
-    assert got.status == want.status == "optimal"
-    assert want.info["max_slack"] > 1.0
-    assert got.info["max_slack"] == pytest.approx(want.info["max_slack"], rel=1e-6)
-    assert got.info["objective"] == pytest.approx(want.info["objective"], rel=1e-6)
-    assert np.abs(got.states - want.states).max() < 1e-6
+    assert want.status == "optimal" and want.info["max_slack"] > 1.0
+    assert want.info["solver_status"] == want.info["cvxpy_status"] == "optimal"  # CVXPY keeps Clarabel's own
+    others = {name: make_backend(name, alg.layout, problem.mpc.solver_tolerance) for name in BACKENDS}
+    others["clarabel, literal form"] = CvxpyBackend(alg.layout, "clarabel", "literal")
+    results = {name: backend.solve(qp) for name, backend in others.items()}
+    for name, got in results.items():
+        assert got.status == "optimal", name
+        assert got.info["max_slack"] == pytest.approx(want.info["max_slack"], rel=1e-6), name
+        assert got.info["objective"] == pytest.approx(want.info["objective"], rel=1e-6), name
+        assert np.abs(got.states - want.states).max() < 1e-6, name
+        assert got.info["iterations"] > 0, name
+    # a first solve has no warm start to restart from (OSQP's polish fails on this QP: measured)
+    assert results["osqp"].info["cold_restart"] is results["osqp-sparse"].info["cold_restart"] is False
+    assert results["osqp"].info["solver_status"] == results["osqp-sparse"].info["solver_status"] == "solved"
+    assert results["osqp"].info["cvxpy_status"] == "optimal"
+
+
+def test_the_readable_backend_restarts_only_a_warm_solve_and_counts_both_solver_times(recorded):
+    """Through CVXPY's OSQP interface: a first solve is never re-run (nothing to restart from), a warm one
+    that ends unpolished is re-run cold once, and the solver time is the sum of both runs."""
+    sparse, (qp0, qp1) = recorded
+    readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
+
+    def unpolished(res):
+        res.info.status_polish = -1
+
+    RecordingOSQP.edit = unpolished  # even the first solve's polish "fails": no restart
+    first = readable.solve(qp0)
+    assert len(RecordingOSQP.results) == 1 and first.info["cold_restart"] is False
+    assert first.info["solver_time_s"] == RecordingOSQP.results[0].info.run_time
+    readable.solve(qp0)  # a warm solve, polished
+    assert len(RecordingOSQP.results) == 2
+    RecordingOSQP.edit = unpolished
+    sol = readable.solve(qp1)
+    warm, cold = RecordingOSQP.results[2:]
+    assert sol.status == "optimal" and sol.info["cold_restart"] is True
+    assert sol.info["solver_time_s"] == pytest.approx(warm.info.run_time + cold.info.run_time, rel=1e-12)
+    assert sol.info["iterations"] == cold.info.iter and sol.info["solver_status"] == cold.info.status
+    want = CvxpyBackend(sparse.layout, "clarabel").solve(qp1)
+    assert np.abs(sol.states - want.states).max() < 1e-6

@@ -103,6 +103,7 @@ class CvxpyBackend:
         self.layout, self.solver, self.formulation, self.tolerance = layout, solver, formulation, tolerance
         self.name = f"cvxpy-{solver}"
         self._build()
+        self._warm = False  # whether OSQP has a previous solve to start from (CVXPY keeps its solver)
         for p in self.problem.parameters():  # DPP canonicalisation does not depend on the values
             p.value = np.zeros(p.shape)
         self.problem.get_problem_data(SOLVERS[solver])
@@ -262,13 +263,15 @@ class CvxpyBackend:
         """Set the parameters and solve Problem 2 with CVXPY (never raises for a solver failure)."""
         self.set_parameters(qp)
         prob, options = self.problem, self.solver_options()
-        cold, stalled_time = False, 0.0
+        cold, stalled_time, warm = False, 0.0, self._warm
         try:
             with warnings.catch_warnings():
                 # "Solution may be inaccurate": recorded as optimal_inaccurate instead
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 prob.solve(**options)
-                if self.solver == "osqp" and (cvxpy_status(prob.status) == "solver_error" or not _polished(prob)):
+                self._warm = True
+                if self.solver == "osqp" and warm and (cvxpy_status(prob.status) == "solver_error"
+                                                       or not _polished(prob)):
                     # OSQP carries its step size and iterate from the previous sample; after a large
                     # change of the data that start can stall at the iteration cap, or stop unpolished
                     # (measured: 1.5 cm off in the inputs on bend-obstacle), while a fresh setup
@@ -304,11 +307,7 @@ def _polished(prob: cp.Problem) -> bool:
 
 
 def _solver_text(prob: cp.Problem) -> str:
-    """The solver's own status text (OSQP: ``info.status``; Clarabel: ``status``)."""
-    stats = prob.solver_stats.extra_stats
-    info = getattr(stats, "info", None)
-    if info is not None and hasattr(info, "status"):
-        return str(info.status)
-    if hasattr(stats, "status"):
-        return str(stats.status)
-    return str(prob.status)
+    """The solver's own status text: OSQP's ``info.status``; CVXPY's status for Clarabel, whose
+    solver statistics CVXPY does not pass on (``extra_stats`` is ``None``)."""
+    info = getattr(prob.solver_stats.extra_stats, "info", None)
+    return str(info.status) if info is not None and hasattr(info, "status") else str(prob.status)

@@ -293,23 +293,23 @@ class SparseOSQPBackend:
     def solve(self, qp: StageQP) -> QPSolution:
         """Fill the values, update (or set up, on the first call) OSQP and solve; one cold restart on a stall."""
         Ax, q, l, u = self.qp.fill(qp)
-        cold = self._osqp is None
-        if cold:
-            self._osqp = self._setup(Ax, q, l, u)
-        else:
+        warm, restarted = self._osqp is not None, False
+        if warm:
             self._osqp.update(q=q, l=l, u=u, Ax=Ax)
+        else:
+            self._osqp = self._setup(Ax, q, l, u)
         res = self._osqp.solve(raise_error=False)
         solver_time = float(res.info.run_time)
-        if not cold and (osqp_status(res.info.status_val) == "solver_error" or res.info.status_polish == -1):
+        if warm and (osqp_status(res.info.status_val) == "solver_error" or res.info.status_polish == -1):
             # a warm start that stalled, or stopped unpolished (measured: 1.5 cm off in the inputs on
             # bend-obstacle): once more from a fresh setup
             self._osqp = self._setup(Ax, q, l, u)
             res = self._osqp.solve(raise_error=False)
             solver_time += float(res.info.run_time)
-            cold = True
+            restarted = True
         status = osqp_status(res.info.status_val)
-        info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter), "cold_restart": cold,
-                "solver_time_s": solver_time}
+        info = {"solver_status": str(res.info.status), "iterations": int(res.info.iter),
+                "cold_restart": restarted, "solver_time_s": solver_time}
         if status not in ("optimal", "optimal_inaccurate") or res.x is None or not np.all(np.isfinite(res.x)):
             return QPSolution(status if status != "optimal" else "solver_error", None, None, info)
         z, u_plan, s = self.qp.split(np.asarray(res.x))

@@ -559,3 +559,24 @@ def test_the_readable_backend_restarts_only_a_warm_solve_and_counts_both_solver_
     assert sol.info["iterations"] == cold.info.iter and sol.info["solver_status"] == cold.info.status
     want = CvxpyBackend(sparse.layout, "clarabel").solve(qp1)
     assert np.abs(sol.states - want.states).max() < 1e-6
+
+
+@pytest.mark.parametrize("changes", [{}, *OPTION_SETS, SLIP], ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_the_sparse_qp_has_the_rows_and_columns_of_its_table_and_no_empty_row(changes):
+    """The module's table, counted: every block's rows, in order, each with an entry; P is OSQP's form."""
+    sc = load_scenario("paper-obstacle")
+    mpc = sc.mpc.with_(**changes)
+    layout = Algorithm1(sc.control_problem(mpc)).layout
+    qp = SparseQP(layout)
+    N, n_obs = mpc.horizon, layout.n_obs
+    soft = mpc.obstacle_constraint == "soft"
+    trust = 3 * (N - 1) + N if mpc.trust_region else 0
+    trust_soft = trust and mpc.trust_region_mode == "soft"
+    rows = (6 + 6 * N + 6 * N + N + n_obs * N + (n_obs * N if soft else 0) + 2 * N + 2 * N
+            + (3 * trust if trust_soft else trust) + (2 * N if mpc.slip_limit else 0))
+    columns = 6 * (N + 1) + 2 * N + (n_obs * N if soft else 0) + (trust if trust_soft else 0)
+    assert (qp.m, qp.n) == (rows, columns) and qp.A_pattern.shape == (rows, columns)
+    assert (qp.r_init, qp.r_dyn, qp.r_box, qp.r_road, qp.r_obs) == (0, 6, 6 + 6 * N, 6 + 12 * N, 6 + 13 * N)
+    assert np.all(np.diff(qp.A_pattern.tocsr().indptr) > 0)  # no row without an entry
+    assert np.all(np.diff(qp.A_pattern.indptr) > 0)  # nor a column
+    assert qp.P.format == "csc" and qp.P.shape == (columns, columns) and sp.triu(qp.P).nnz == qp.P.nnz

@@ -21,7 +21,7 @@ from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
-from mpcbook.controllers.qp import QPSolution
+from mpcbook.controllers.qp import QPLayout, QPSolution
 from mpcbook.params import MPCParams, VehicleParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
@@ -566,7 +566,7 @@ def test_the_sparse_qp_has_the_rows_and_columns_of_its_table_and_no_empty_row(ch
     """The module's table, counted: every block's rows, in order, each with an entry; P is OSQP's form."""
     sc = load_scenario("paper-obstacle")
     mpc = sc.mpc.with_(**changes)
-    layout = Algorithm1(sc.control_problem(mpc)).layout
+    layout = QPLayout.from_problem(sc.control_problem(mpc))
     qp = SparseQP(layout)
     N, n_obs = mpc.horizon, layout.n_obs
     soft = mpc.obstacle_constraint == "soft"

@@ -230,6 +230,8 @@ def mutate_module(module: str, tests: list[str], pytest_args: list[str], equival
     """Mutate one module, run its tests against every mutant (or ``names``), classify the rest."""
     report = ModuleReport(module=module, tests=tests, partial=names is not None,
                           load_before=os.getloadavg(), source_sha256=_sha256(ROOT / module))
+    # the hashes of the code that is mutated, taken now: the tree may change during a long run
+    report.function_sha = function_shas(ROOT / module)
     work = BUILD / _slug(module)
     t0 = time.perf_counter()
     _prepare(work, module, tests, pytest_args)
@@ -240,7 +242,6 @@ def mutate_module(module: str, tests: list[str], pytest_args: list[str], equival
     if names is not None:
         verdicts = {n: s for n, s in verdicts.items() if n in names or any(fnmatch(n, g) for g in names)}
     report.total = len(verdicts)
-    report.function_sha = function_shas(ROOT / module)
     matched: set[int] = set()
     for name, status in sorted(verdicts.items(), key=lambda item: _sort_key(item[0])):
         function = _function_name(name)

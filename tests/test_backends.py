@@ -580,3 +580,25 @@ def test_the_sparse_qp_has_the_rows_and_columns_of_its_table_and_no_empty_row(ch
     assert np.all(np.diff(qp.A_pattern.tocsr().indptr) > 0)  # no row without an entry
     assert np.all(np.diff(qp.A_pattern.indptr) > 0)  # nor a column
     assert qp.P.format == "csc" and qp.P.shape == (columns, columns) and sp.triu(qp.P).nnz == qp.P.nnz
+
+
+@pytest.mark.parametrize("heading_bound", ["absolute", "relative"])
+def test_the_sparse_qps_state_rows_carry_table_iis_box_and_the_heading_about_the_reference(heading_bound):
+    """(14d) row by row: ``X`` and ``Y`` in the position box, ``(vx, vy, omega)`` in Table II's
+    bounds and ``psi`` in its bounds about ``psi_ref_i`` (relative) or about 0 (absolute), i = 1..N."""
+    sc = load_scenario("paper-obstacle")
+    problem = sc.control_problem(sc.mpc.with_(heading_bound=heading_bound))
+    alg = Algorithm1(problem)
+    qp = alg.data(0, sc.initial_state, np.zeros(2))
+    sparse = SparseQP(alg.layout)
+    _, l, u = sparse.fill(qp)[1:]
+    mpc, N = problem.mpc, problem.mpc.horizon
+    assert np.all(np.isfinite(qp.box)) and np.ptp(qp.z_ref[1:, 4]) > 0  # four finite sides, a turning reference
+    rows = sparse.r_box + 6 * np.arange(N)[:, None] + np.arange(6)
+    psi_ref = qp.z_ref[1:, 4] if heading_bound == "relative" else np.zeros(N)
+    lower = np.column_stack([np.full(N, qp.box[0]), np.full(N, qp.box[2]), np.full(N, mpc.vx_min),
+                             np.full(N, -mpc.vy_max), psi_ref - mpc.psi_max, np.full(N, -mpc.omega_max)])
+    upper = np.column_stack([np.full(N, qp.box[1]), np.full(N, qp.box[3]), np.full(N, mpc.vx_max),
+                             np.full(N, mpc.vy_max), psi_ref + mpc.psi_max, np.full(N, mpc.omega_max)])
+    np.testing.assert_array_equal(l[rows], lower)
+    np.testing.assert_array_equal(u[rows], upper)

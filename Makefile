@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: reproduce test lint book chapters bench clean setup mutation
+.PHONY: reproduce test test-fast lint book chapters bench clean setup mutation
 
 setup: $(STAMP)
 
@@ -22,6 +22,11 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check mpcbook tests $(wildcard chapters)
 	MPLBACKEND=Agg MPCBOOK_QUICK=1 MPCBOOK_COMPILE=0 $(BIN)/python -m pytest -q -n auto --dist loadfile --durations=25
+
+# the fast part while editing: every test but the closed loops and the chapters (`slow`); 2.5 minutes on 2 cores
+test-fast: $(STAMP)
+	$(BIN)/ruff check mpcbook tests $(wildcard chapters)
+	MPLBACKEND=Agg MPCBOOK_QUICK=1 MPCBOOK_COMPILE=0 $(BIN)/python -m pytest -q -m "not slow" -n auto --dist loadfile --durations=10
 
 # the chapters unshortened (no MPCBOOK_QUICK), executed in place of the tests' quick run
 chapters: $(STAMP)

@@ -429,6 +429,11 @@ class RecordingOSQP(osqp.OSQP):
         return res
 
 
+def unpolished(res):
+    """An ``edit`` of RecordingOSQP: the result reports a polish that failed (OSQP's code -1)."""
+    res.info.status_polish = -1
+
+
 @pytest.fixture
 def recorded(monkeypatch):
     """Two QPs of paper-obstacle's first samples, and the sparse backend on a recording OSQP; warnings fail."""
@@ -463,9 +468,6 @@ def test_the_sparse_backend_reports_osqps_own_figures_and_warm_starts(recorded, 
 def test_an_unpolished_warm_solve_is_restarted_cold_and_both_solver_times_count(recorded):
     backend, (qp0, qp1) = recorded
     backend.solve(qp0)
-
-    def unpolished(res):
-        res.info.status_polish = -1  # OSQP's code for a polish that failed
 
     RecordingOSQP.edit = unpolished
     sol = backend.solve(qp1)
@@ -541,9 +543,6 @@ def test_the_readable_backend_restarts_only_a_warm_solve_and_counts_both_solver_
     that ends unpolished is re-run cold once, and the solver time is the sum of both runs."""
     sparse, (qp0, qp1) = recorded
     readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
-
-    def unpolished(res):
-        res.info.status_polish = -1
 
     RecordingOSQP.edit = unpolished  # even the first solve's polish "fails": no restart
     first = readable.solve(qp0)

@@ -163,16 +163,22 @@ def test_an_invalid_scenario_file_exits_2_from_the_console_command(tmp_path):
     ("simulate", "missing.toml", "--controller", "nmpc"),
     ("frobnicate",),
 ])
-def test_usage_errors_exit_2_on_one_line(tmp_path, args):
-    proc = _cli(*args, cwd=tmp_path)
-    assert proc.returncode == 2, proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+def test_usage_errors_exit_2_on_one_line(tmp_path, monkeypatch, capsys, args):
+    """In this process: argparse's own usage errors leave ``main`` as ``SystemExit(2)``, the others as 2."""
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = main(list(args))
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "results").exists()
 
 
-def test_scenarios_lists_builtins():
-    proc = _cli("scenarios")
-    assert proc.returncode == 0
-    names = [line.split()[0] for line in proc.stdout.strip().splitlines()]
+def test_scenarios_lists_builtins(capsys):
+    assert main(["scenarios"]) == 0
+    names = [line.split()[0] for line in capsys.readouterr().out.strip().splitlines()]
     assert {"paper-rt", "paper-obstacle"} <= set(names)
 
 

@@ -23,7 +23,7 @@ test: $(STAMP)
 	$(BIN)/ruff check mpcbook tests $(wildcard chapters)
 	MPLBACKEND=Agg MPCBOOK_QUICK=1 MPCBOOK_COMPILE=0 $(BIN)/python -m pytest -q -n auto --dist loadfile --durations=25
 
-# the fast part while editing: every test but the closed loops and the chapters (`slow`); 2.5 minutes on 2 cores
+# the fast part while editing: every test but the closed loops and the chapters (`slow`); about 2 minutes on 2 cores
 test-fast: $(STAMP)
 	$(BIN)/ruff check mpcbook tests $(wildcard chapters)
 	MPLBACKEND=Agg MPCBOOK_QUICK=1 MPCBOOK_COMPILE=0 $(BIN)/python -m pytest -q -m "not slow" -n auto --dist loadfile --durations=10

@@ -166,13 +166,14 @@ def _changed_lines(diff: str) -> tuple[str, str]:
 
 
 def _prepare(work: Path, module: str, tests: list[str], pytest_args: list[str]) -> None:
-    """A scratch copy of the package and the tests, with mutmut's settings for this module."""
+    """A scratch copy of the package, the tests and the README, with mutmut's settings for this module."""
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis")
     shutil.copytree(ROOT / "mpcbook", work / "mpcbook", ignore=ignore)
     shutil.copytree(ROOT / "tests", work / "tests", ignore=ignore)
+    shutil.copy2(ROOT / "README.md", work / "README.md")  # its API example is run by a test
     settings = {
         "source_paths": ["mpcbook"],
         "only_mutate": [module],

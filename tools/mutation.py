@@ -183,6 +183,7 @@ def _prepare(work: Path, module: str, tests: list[str], pytest_args: list[str]) 
         # another test's run (CasADi functions, lru_cache) leaks into a mutant's run
         "process_isolation": "forkserver",
         "use_git_change_detection": False,
+        "also_copy": ["README.md"],  # into mutmut's own copy (mutants/), where the tests run
     }
     lines = ["", "[tool.mutmut]"] + [f"{key} = {json.dumps(value)}" for key, value in settings.items()]
     (work / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text() + "\n".join(lines) + "\n")

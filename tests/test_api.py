@@ -110,6 +110,68 @@ def test_load_result_names_the_broken_key(runs, tmp_path, edit, field):
         mb.load_result(tmp_path)
 
 
+def test_each_broken_file_gets_its_own_message(runs, tmp_path):
+    """The whole message, word for word: the file, the key and the problem, with the figures that are wrong."""
+    data = runs[1].to_dict()
+    path = tmp_path / "result.json"
+
+    def message(content) -> str:
+        path.write_text(json.dumps(content))
+        with pytest.raises(mb.ResultError) as err:
+            mb.load_result(path)
+        assert (err.value.source, err.value.field) == (str(path), str(err.value).split(": ")[1])
+        return str(err.value)
+
+    assert message([data]) == f"{path}: (top level): must be a JSON object"
+    for key in ("scenario", "controller", "ts", "horizon", "states", "inputs", "reference", "solve_time_s", "status"):
+        assert message({k: v for k, v in data.items() if k != key}) == f"{path}: {key}: missing (required)"
+    assert message(dict(data, inputs=data["inputs"][:-2])) == (
+        f"{path}: states: has {STEPS + 1} rows, expected steps + 1 = {STEPS - 1}")
+    assert message(dict(data, solve_time_s=data["solve_time_s"] + [0.1])) == (
+        f"{path}: solve_time_s: has {STEPS + 1} entries, expected one per step ({STEPS})")
+    assert message(dict(data, states=[[0.0] * 5] * (STEPS + 1))) == (
+        f"{path}: states: must be a list of rows of 6 numbers")
+    assert message(dict(data, inputs=[[0.0, "fast"]] * STEPS)) == f"{path}: inputs: must be a list of rows of 2 numbers"
+    with pytest.raises(mb.ResultError) as err:
+        mb.load_result(tmp_path / "absent.json")
+    assert str(err.value) == f"{tmp_path / 'absent.json'}: file: no such file"
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(mb.ResultError) as err:  # a folder: its result.json is named
+        mb.load_result(tmp_path / "empty")
+    assert (err.value.source, err.value.field, err.value.problem) == (
+        str(tmp_path / "empty" / "result.json"), "file", "no such file")
+
+
+def test_a_file_with_the_required_keys_only_reads_with_the_documented_defaults(runs, tmp_path):
+    """Another tool may write only the required keys, and whole numbers as integers."""
+    _, lpv, _ = runs
+    full = lpv.to_dict()
+    data = {key: full[key] for key in ("scenario", "controller", "ts", "horizon", "states", "inputs", "reference",
+                                       "solve_time_s", "status")}
+    data["states"] = np.round(lpv.states).astype(int).tolist()
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps(data))
+    res = mb.load_result(path)
+    assert res.states.dtype == np.float64 and np.array_equal(res.states, np.round(lpv.states))
+    assert res.inputs.dtype == res.reference.dtype == np.float64
+    assert np.array_equal(res.inputs, lpv.inputs) and np.array_equal(res.reference, lpv.reference)
+    assert res.solver == "" and res.label == "lpvmpc" and res.obstacles == [] and res.plans == [] and res.infos == []
+    assert math.isnan(res.width_right) and math.isnan(res.width_left)
+    assert np.array_equal(res.time, np.arange(STEPS + 1) * lpv.ts)
+    assert res.interrupted is False and res.terminated is None and res.summary == {} and res.settings == {}
+    # and the optional keys, when present, are read
+    data.update(solver="osqp", obstacles=full["obstacles"], road=full["road"], interrupted=True,
+                terminated="step 12: plant diverged", summary={"steps": STEPS}, settings={"horizon": 10},
+                solver_own_time_s=[0.001] * STEPS)
+    path.write_text(json.dumps(data))
+    res = mb.load_result(path)
+    assert res.solver == "osqp" and res.obstacles == full["obstacles"] and res.interrupted is True
+    assert (res.width_right, res.width_left) == (full["road"]["width_right"], full["road"]["width_left"])
+    assert res.terminated == "step 12: plant diverged" and res.to_dict()["terminated"] == "step 12: plant diverged"
+    assert res.summary == {"steps": STEPS} and res.settings == {"horizon": 10}
+    assert [i["solver_time_s"] for i in res.infos] == [0.001] * STEPS
+
+
 def test_runs_are_labelled_from_themselves_and_coloured_by_order(runs):
     from mpcbook.plots import fig_paths, named_runs
 
@@ -134,6 +196,8 @@ def test_runs_are_labelled_from_themselves_and_coloured_by_order(runs):
 def test_overview_and_inputs_draw_the_bounds_in_the_axis_units(runs):
     sc, lpv, nmpc = runs
     fig = lpv.plot()
+    assert fig.axes[0].get_title() == "paper-obstacle: path over the road band"
+    assert lpv.plot(title="my run").axes[0].get_title() == "my run"
     labels = {ax.get_xlabel() for ax in fig.axes} | {ax.get_ylabel() for ax in fig.axes}
     assert {"X (m)", "Y (m)", "steering angle δ (deg)", "acceleration a (m/s²)", "time (s)"} <= labels
     fig = mb.plots.inputs([lpv, nmpc])

@@ -412,6 +412,37 @@ def test_checkpoints_cost_a_bounded_share_of_the_run(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "r.json").read_text())["summary"]["steps"] == 110
 
 
+def test_each_checkpoint_waits_its_cost_ratio_times_the_last_writes_time(tmp_path, monkeypatch):
+    """A step takes 0.125 s and a write 0.5 s (exact in binary): after a write ending at ``t`` the next one
+    waits until ``t + 19 * 0.5`` s and at least 50 steps, so the writes fall after steps 50, 126, 202."""
+    import mpcbook.simulate as simulate_module
+
+    clock = {"now": 0.0}
+    written: list[int] = []
+    monkeypatch.setattr(simulate_module, "_clock", lambda: clock["now"])
+    original = simulate_module.SimulationResult.to_json
+
+    def timed_write(self, path):
+        clock["now"] += 0.5
+        written.append(len(self.inputs))
+        return original(self, path)
+
+    monkeypatch.setattr(simulate_module.SimulationResult, "to_json", timed_write)
+
+    class Ticking(PurePursuit):
+        def step(self, k, z, u_prev):
+            clock["now"] += 0.125
+            return super().step(k, z, u_prev)
+
+    s = np.linspace(0, 150, 301)
+    problem = ControlProblem(reference=kinematic_reference(s, 0 * s, 0.05), width_right=2.0, width_left=2.0,
+                             obstacles=(), mpc=MPCParams())
+    assert simulate_module.CHECKPOINT_COST_RATIO == 19.0 and simulate_module.CHECKPOINT_EVERY == 50
+    res = run_closed_loop(problem, Ticking(problem), np.array([0, 0, 10.0, 0, 0, 0]), 250,
+                          checkpoint=tmp_path / "r.json")
+    assert res.terminated is None and written == [50, 126, 202, 250] and res.checkpoints == 4
+
+
 def test_compiled_integrator_gives_the_numbers_of_the_unrolled_one(monkeypatch, tmp_path):
     """The plant's RK4 as machine code (CasADi mapaccum, compiled) and as one unrolled expression graph: same bits."""
     from mpcbook.controllers.kernel import compiler

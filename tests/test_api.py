@@ -162,9 +162,13 @@ def test_a_file_with_the_required_keys_only_reads_with_the_documented_defaults(r
     # and the optional keys, when present, are read
     data.update(solver="osqp", obstacles=full["obstacles"], road=full["road"], interrupted=True,
                 terminated="step 12: plant diverged", summary={"steps": STEPS}, settings={"horizon": 10},
-                solver_own_time_s=[0.001] * STEPS)
+                solver_own_time_s=[0.001] * STEPS, time=list(range(10, 11 + STEPS)),
+                plans=[[[k, 0]] * (lpv.horizon + 1) for k in range(STEPS)])
     path.write_text(json.dumps(data))
     res = mb.load_result(path)
+    assert res.time.dtype == np.float64 and np.array_equal(res.time, np.arange(10.0, 11 + STEPS))
+    assert len(res.plans) == STEPS and all(p.dtype == np.float64 and p.shape == (lpv.horizon + 1, 2) for p in res.plans)
+    assert [p[0, 0] for p in res.plans] == list(range(STEPS))
     assert res.solver == "osqp" and res.obstacles == full["obstacles"] and res.interrupted is True
     assert (res.width_right, res.width_left) == (full["road"]["width_right"], full["road"]["width_left"])
     assert res.terminated == "step 12: plant diverged" and res.to_dict()["terminated"] == "step 12: plant diverged"

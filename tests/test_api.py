@@ -132,6 +132,17 @@ def test_each_broken_file_gets_its_own_message(runs, tmp_path):
     assert message(dict(data, states=[[0.0] * 5] * (STEPS + 1))) == (
         f"{path}: states: must be a list of rows of 6 numbers")
     assert message(dict(data, inputs=[[0.0, "fast"]] * STEPS)) == f"{path}: inputs: must be a list of rows of 2 numbers"
+    path.write_bytes(b"\xff\xfe{}")  # not UTF-8
+    with pytest.raises(mb.ResultError) as err:
+        mb.load_result(path)
+    assert str(err.value).startswith(f"{path}: file: cannot read: 'utf-8' codec can't decode byte 0xff")
+    assert (err.value.source, err.value.field) == (str(path), "file") and "\n" not in str(err.value)
+    path.write_text("{not json")
+    with pytest.raises(mb.ResultError) as err:
+        mb.load_result(path)
+    assert str(err.value) == f"{path}: json: not valid JSON: Expecting property name enclosed in double quotes: " \
+                             "line 1 column 2 (char 1)"
+    assert (err.value.source, err.value.field) == (str(path), "json")
     with pytest.raises(mb.ResultError) as err:
         mb.load_result(tmp_path / "absent.json")
     assert str(err.value) == f"{tmp_path / 'absent.json'}: file: no such file"

@@ -76,6 +76,23 @@ def test_simulate_rejects_bad_options_with_one_line(kwargs, message):
     assert "\n" not in str(err.value)
 
 
+def test_simulate_names_every_unknown_option_and_the_known_ones():
+    import dataclasses
+
+    known = ", ".join(sorted(f.name for f in dataclasses.fields(mb.MPCParams)))
+    with pytest.raises(ValueError) as err:
+        mb.simulate("paper-rt", "lpvmpc", steps=2, solvr="osqp", horizn=5)
+    assert str(err.value) == f"simulate: unknown option(s) horizn, solvr: the options are MPCParams fields ({known})"
+
+
+def test_simulate_shows_progress_only_when_asked(capfd):
+    mb.simulate("paper-rt", "lpvmpc", steps=2)
+    assert capfd.readouterr().err == ""
+    mb.simulate("paper-rt", "lpvmpc", steps=2, progress=True)
+    err = capfd.readouterr().err
+    assert err.startswith("\rpaper-rt lpvmpc [") and " 2/2 " in err and err.endswith(" s\n")
+
+
 def test_simulate_rejects_steps_beyond_the_road():
     with pytest.raises(mb.ScenarioError, match=r"--steps: must be an integer in \[1, 293\]"):
         mb.simulate("paper-rt", "lpvmpc", steps=10_000)

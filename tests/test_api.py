@@ -85,6 +85,11 @@ def test_simulate_names_every_unknown_option_and_the_known_ones():
     assert str(err.value) == f"simulate: unknown option(s) horizn, solvr: the options are MPCParams fields ({known})"
 
 
+def test_simulate_keeps_its_checkpoint_file_where_asked(tmp_path):
+    res = mb.simulate("paper-rt", "lpvmpc", steps=3, checkpoint=tmp_path / "partial.json")
+    assert res.checkpoints == 1 and json.loads((tmp_path / "partial.json").read_text()) == res.to_dict()
+
+
 def test_simulate_shows_progress_only_when_asked(capfd):
     mb.simulate("paper-rt", "lpvmpc", steps=2)
     assert capfd.readouterr().err == ""

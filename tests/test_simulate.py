@@ -391,9 +391,12 @@ def test_checkpoints_cost_a_bounded_share_of_the_run(tmp_path, monkeypatch):
     monkeypatch.setattr(simulate_module, "_clock", lambda: clock["now"])
     original = simulate_module.SimulationResult.to_json
 
+    written: list[int] = []
+
     def slow_write(self, path):
         clock["now"] += 1.0
         clock["writes"] += 1
+        written.append(len(self.inputs))
         return original(self, path)
 
     monkeypatch.setattr(simulate_module.SimulationResult, "to_json", slow_write)
@@ -408,6 +411,7 @@ def test_checkpoints_cost_a_bounded_share_of_the_run(tmp_path, monkeypatch):
                           checkpoint=tmp_path / "r.json")
     # 110 steps = 1.1 s of steps: the first checkpoint at step 50 (1 s), none after it, then the final write
     assert clock["writes"] == res.checkpoints == 2
+    assert written == [50, 110]  # the first as soon as 50 steps are done (at 0.5 s), whatever the clock reads
     assert clock["writes"] - 1 <= 1 + (0.01 * 110) / (1.0 + simulate_module.CHECKPOINT_COST_RATIO) + 1
     assert json.loads((tmp_path / "r.json").read_text())["summary"]["steps"] == 110
 
@@ -465,6 +469,33 @@ def test_compiled_integrator_gives_the_numbers_of_the_unrolled_one(monkeypatch, 
         a, b = np.asarray(compiled(z, u, 0.05)), np.asarray(unrolled(z, u, 0.05))
         assert a.shape == b.shape == (6, 17)
         assert np.array_equal(a, b)
+
+
+def test_divergence_reads_each_bound_inclusively_and_gives_both_figures():
+    """On a bound is inside the range; past it, the message has the last valid figure beside the new one."""
+    from mpcbook.simulate import VX_PLANT_MIN, divergence
+
+    mpc = MPCParams(vx_max=25.0, omega_max=1.5)
+    z = np.array([1.0, 2.0, 10.0, 0.5, 0.1, -0.2])
+
+    def after(index, value):
+        z_next = z.copy()
+        z_next[index] = value
+        return z_next
+
+    assert divergence(z, z, mpc) is None
+    for index, value in ((2, VX_PLANT_MIN), (2, 25.0), (5, 1.5), (5, -1.5)):
+        assert divergence(z, after(index, value), mpc) is None
+    assert divergence(z, after(3, np.nan), mpc) == "plant diverged: the state is no longer finite (vx was 10 m/s)"
+    assert divergence(z, after(0, np.inf), mpc) == "plant diverged: the state is no longer finite (vx was 10 m/s)"
+    assert divergence(z, after(2, -0.25), mpc) == (
+        "plant speed vx fell from 10 to -0.25 m/s (< -0.1) in one sample: the car would roll backwards, which the"
+        " model does not describe; the run stops here")
+    assert divergence(z, after(2, 25.5), mpc) == "plant diverged: vx rose from 10 to 25.5 m/s (> vx_max = 25)"
+    assert divergence(z, after(5, -1.75), mpc) == (
+        "plant diverged: |omega| rose from 0.2 to 1.75 rad/s (> omega_max = 1.5)")
+    assert divergence(z, after(5, 1.625), mpc) == (
+        "plant diverged: |omega| rose from 0.2 to 1.62 rad/s (> omega_max = 1.5)")
 
 
 @pytest.mark.parametrize("case, words", [

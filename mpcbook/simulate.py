@@ -345,6 +345,7 @@ class _Progress:
         if self.enabled and self.last >= 0:  # a line left open by an early stop
             sys.stderr.write("\n")
             sys.stderr.flush()
+            self.last = -1.0
 
 
 def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndarray, steps: int,

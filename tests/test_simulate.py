@@ -347,6 +347,42 @@ def test_progress_bar_on_stderr(capsys):
     assert capsys.readouterr().err == ""  # quiet by default
 
 
+def test_progress_bar_redraws_at_most_twice_a_second_and_always_at_the_end(monkeypatch, capsys):
+    """With a clock under the test's control: a frame 0.5 s or more after the last one, and the last step's."""
+    import types
+
+    import mpcbook.simulate as simulate_module
+
+    clock = {"now": 0.0}
+    monkeypatch.setattr(simulate_module, "time", types.SimpleNamespace(perf_counter=lambda: clock["now"]))
+
+    def frame(done, total, hashes, status, elapsed):
+        return f"\rroad lpvmpc [{'#' * hashes}{' ' * (24 - hashes)}] {done}/{total} {status.ljust(18)} {elapsed} s"
+
+    bar = simulate_module._Progress(5, "road lpvmpc", True)  # the clock reads 0.0: the first frame is drawn still
+    for now, k, status in ((0.0, 0, "optimal"), (0.25, 1, "optimal"), (0.5, 2, "infeasible"), (0.75, 3, "optimal"),
+                           (1.0, 4, "fallback")):
+        clock["now"] = now
+        bar.update(k, status)
+    assert capsys.readouterr().err == (frame(1, 5, 4, "optimal", "  0.0") + frame(3, 5, 14, "infeasible", "  0.5")
+                                       + frame(5, 5, 24, "fallback", "  1.0") + "\n")  # the last frame ends the line
+    bar.close()
+    assert capsys.readouterr().err == ""
+    clock["now"] = 0.0
+    bar = simulate_module._Progress(5, "road lpvmpc", True)
+    bar.update(0, "optimal")  # drawn at 0.0 s on the clock
+    bar.close()
+    assert capsys.readouterr().err == frame(1, 5, 4, "optimal", "  0.0") + "\n"
+    clock["now"] = 10.0  # a run stopped early: close() ends the line the bar left open
+    bar = simulate_module._Progress(5, "road lpvmpc", True)
+    clock["now"] = 12.5
+    bar.update(0, "optimal")
+    bar.close()
+    assert capsys.readouterr().err == frame(1, 5, 4, "optimal", "  2.5") + "\n"
+    bar.close()
+    assert capsys.readouterr().err == ""  # closed once
+
+
 def _reference_figures(res, problem):
     """The dense-path figures computed the pre-incremental way: one dense path of the whole run, every
     segment of it against each obstacle, every point of it against the road."""

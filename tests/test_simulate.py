@@ -347,6 +347,62 @@ def test_progress_bar_on_stderr(capsys):
     assert capsys.readouterr().err == ""  # quiet by default
 
 
+def test_a_run_in_a_worker_thread_leaves_the_signal_handler_alone():
+    """Campaign workers run closed loops in threads, where Python allows no signal handler to be set."""
+    import threading
+
+    problem = _problem()
+    before = signal.getsignal(signal.SIGINT)
+    out: dict = {}
+
+    def work():
+        try:
+            out["result"] = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 5)
+        except BaseException as err:  # noqa: BLE001 - the test reports whatever the thread raised
+            out["error"] = err
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    worker.join()
+    assert "error" not in out, out.get("error")
+    assert out["result"].summary["steps"] == 5 and not out["result"].interrupted
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_the_controller_gets_float_states_from_an_integer_initial_state():
+    problem = _problem()
+    seen: list[tuple] = []
+
+    class Recording(PurePursuit):
+        def step(self, k, z, u_prev):
+            seen.append((z.dtype, u_prev.dtype, z.shape, u_prev.shape))
+            return super().step(k, z, u_prev)
+
+    res = run_closed_loop(problem, Recording(problem), [0, 0, 10, 0, 0, 0], 3)
+    assert seen == [(np.dtype(np.float64), np.dtype(np.float64), (6,), (2,))] * 3
+    assert res.states.dtype == np.float64 and np.array_equal(res.states[0], [0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
+
+
+def test_the_summary_reintegrates_the_path_with_the_problems_own_car():
+    """The continuous-path clearance is re-integrated between the samples with the car that ran, not Table I's."""
+    from mpcbook.params import VehicleParams
+
+    car = dataclasses.replace(VehicleParams(), m=2600.0, I_z=4200.0, C_af=90e3)
+    problem = dataclasses.replace(_problem((Obstacle(25.0, 2.0 * np.sin(25.0 / 15.0) + 1.2, 0.5),)), vehicle=car)
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, np.arctan(2.0 / 15.0), 0]), 60)
+    m = problem.mpc
+    limits = {"delta_max": m.delta_max, "a_bounds": (m.a_min, m.a_max), "rate": (m.ddelta_max, m.da_max)}
+
+    def figures(params):
+        return summarize(res.states, res.inputs, res.reference, res.status, res.solve_time_s, m.ts, problem.obstacles,
+                         problem.width_right, problem.width_left, road_xy=problem.reference[:, :2], params=params,
+                         limits=limits)
+
+    own, table_1 = figures(car), figures(VehicleParams())
+    assert res.summary == own
+    assert own["clearance_per_obstacle_m"] != table_1["clearance_per_obstacle_m"]  # the car makes a difference
+
+
 def test_progress_bar_redraws_at_most_twice_a_second_and_always_at_the_end(monkeypatch, capsys):
     """With a clock under the test's control: a frame 0.5 s or more after the last one, and the last step's."""
     import types

@@ -414,21 +414,21 @@ def run_closed_loop(problem: ControlProblem, controller: Controller, z0: np.ndar
                 status = out.status
                 if not np.all(np.isfinite(u)):
                     raise FloatingPointError("controller returned a non-finite input")
+                plan, info = np.asarray(out.predicted_states)[:, :2], out.info
             except KeyboardInterrupt:
                 raise
             except Exception as err:  # recorded, handled, never lost
                 u = fallback_input(u_prev, m)  # keep steering, brake within the rate limit
                 status = "solver_error"
-                out = ControlStep(u=u, status=status, predicted_states=np.tile(z, (m.horizon + 1, 1)),
-                                  predicted_inputs=np.tile(u, (m.horizon, 1)),
-                                  info={"exception": f"{type(err).__name__}: {err}"})
+                plan = np.tile(z[:2], (m.horizon + 1, 1))  # no plan: the position held
+                info = {"exception": f"{type(err).__name__}: {err}"}
             elapsed = time.perf_counter() - t0
             z_next = np.asarray(plant(z, u, m.ts, problem.vehicle), dtype=float)
             inputs.append(u)
             statuses.append(status)
             times.append(elapsed)
-            plans.append(np.asarray(out.predicted_states)[:, :2].copy())
-            infos.append(_plain_info(out.info))
+            plans.append(plan.copy())
+            infos.append(_plain_info(info))
             bar.update(k, status)
             reason = divergence(z, z_next, m)
             if reason is not None:

@@ -206,7 +206,7 @@ def test_a_non_finite_input_never_reaches_the_plant():
     res = run_closed_loop(problem, NaNAt(problem, {4}), np.array([0, 0, 10.0, 0, 0, 0]), 8, plant=plant)
     assert all(np.all(np.isfinite(u)) for u in seen) and len(seen) == 8
     assert res.status[4] == "solver_error" and res.status.count("solver_error") == 1
-    assert "non-finite" in res.infos[4]["exception"]
+    assert res.infos[4] == {"exception": "FloatingPointError: controller returned a non-finite input"}
     # the emergency input: the steering of step 3 kept, braking by the rate limit
     assert res.inputs[4][0] == res.inputs[3][0]
     assert res.inputs[4][1] == pytest.approx(max(problem.mpc.a_min, res.inputs[3][1] - problem.mpc.da_max))
@@ -320,6 +320,37 @@ def test_a_run_past_the_end_of_the_road_holds_the_last_reference_row():
     assert res.solver == "" and len(res.reference) == 31
     np.testing.assert_array_equal(res.reference[:25], problem.reference)
     np.testing.assert_array_equal(res.reference[25:], np.tile(problem.reference[-1], (6, 1)))
+
+
+def test_an_input_as_a_column_or_as_integers_is_applied_as_two_floats():
+    problem = _problem()
+
+    class Shaped(PurePursuit):
+        def step(self, k, z, u_prev):
+            out = super().step(k, z, u_prev)
+            out.u = np.array([[0], [1]]) if k % 2 else [0, 1]  # a column, then a list of integers
+            return out
+
+    res = run_closed_loop(problem, Shaped(problem), np.array([0, 0, 10.0, 0, 0, 0]), 4)
+    assert res.status == ["optimal"] * 4 and res.inputs.dtype == np.float64
+    np.testing.assert_array_equal(res.inputs, [[0.0, 1.0]] * 4)
+
+
+def test_a_controller_whose_plan_cannot_be_read_is_recorded_as_failed():
+    """A plan that is not an array of states fails the step like an exception would: recorded, handled."""
+    problem = _problem()
+
+    class NoPlan(PurePursuit):
+        def step(self, k, z, u_prev):
+            out = super().step(k, z, u_prev)
+            if k == 1:
+                out.predicted_states = None
+            return out
+
+    res = run_closed_loop(problem, NoPlan(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3)
+    assert res.status == ["optimal", "solver_error", "optimal"] and res.infos[1]["exception"].startswith("IndexError")
+    np.testing.assert_array_equal(res.plans[1], np.tile(res.states[1, :2], (problem.mpc.horizon + 1, 1)))
+    assert [p.shape for p in res.plans] == [(problem.mpc.horizon + 1, 2)] * 3
 
 
 def test_a_failed_steps_plan_is_the_measured_state_held():

@@ -164,6 +164,34 @@ def test_ctrl_c_finishes_the_current_step_and_keeps_every_completed_one(tmp_path
     assert d["interrupted"] is True and len(d["inputs"]) == 8 and len(d["states"]) == 9
 
 
+def test_ctrl_c_during_the_last_step_still_marks_the_run_interrupted():
+    """Every step ran, but the user asked to stop: the result says so (a script may rely on it)."""
+    problem = _problem()
+    res = run_closed_loop(problem, CtrlC(problem, at=9), np.array([0, 0, 10.0, 0, 0, 0]), 10)
+    assert res.interrupted and res.summary["steps"] == 10 and len(res.states) == 11
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 10)
+    assert not res.interrupted
+
+
+def test_solve_times_are_the_controllers_own_step_on_the_clock(monkeypatch):
+    """With a clock under the test's control: each step advances it by its own duration."""
+    import types
+
+    import mpcbook.simulate as simulate_module
+
+    clock = {"now": 1000.0}
+    monkeypatch.setattr(simulate_module, "time", types.SimpleNamespace(perf_counter=lambda: clock["now"]))
+    problem = _problem()
+
+    class Timed(PurePursuit):
+        def step(self, k, z, u_prev):
+            clock["now"] += 0.125 * (k + 1)
+            return super().step(k, z, u_prev)
+
+    res = run_closed_loop(problem, Timed(problem), np.array([0, 0, 10.0, 0, 0, 0]), 4)
+    assert res.solve_time_s == [0.125, 0.25, 0.375, 0.5]
+
+
 def test_a_second_ctrl_c_stops_at_once_and_keeps_the_steps_before():
     problem = _problem()
     before = signal.getsignal(signal.SIGINT)
@@ -412,6 +440,13 @@ def test_the_controller_gets_float_states_from_an_integer_initial_state():
     res = run_closed_loop(problem, Recording(problem), [0, 0, 10, 0, 0, 0], 3)
     assert seen == [(np.dtype(np.float64), np.dtype(np.float64), (6,), (2,))] * 3
     assert res.states.dtype == np.float64 and np.array_equal(res.states[0], [0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
+    seen.clear()  # a plant that reports whole numbers (a quantised measurement)
+
+    def rounded(z, u, ts, params):
+        return np.round(plant_step(z, u, ts, params)).astype(int)
+
+    res = run_closed_loop(problem, Recording(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3, plant=rounded)
+    assert seen == [(np.dtype(np.float64), np.dtype(np.float64), (6,), (2,))] * 3 and res.states.dtype == np.float64
 
 
 def test_the_summary_reintegrates_the_path_with_the_problems_own_car():
@@ -431,6 +466,9 @@ def test_the_summary_reintegrates_the_path_with_the_problems_own_car():
 
     own, table_1 = figures(car), figures(VehicleParams())
     assert res.summary == own
+    # and the plant moved with that car
+    assert np.array_equal(res.states[1], plant_step(res.states[0], res.inputs[0], m.ts, car))
+    assert not np.array_equal(res.states[1], plant_step(res.states[0], res.inputs[0], m.ts, VehicleParams()))
     assert own["clearance_per_obstacle_m"] != table_1["clearance_per_obstacle_m"]  # the car makes a difference
 
 

@@ -164,6 +164,38 @@ def test_ctrl_c_finishes_the_current_step_and_keeps_every_completed_one(tmp_path
     assert d["interrupted"] is True and len(d["inputs"]) == 8 and len(d["states"]) == 9
 
 
+def test_an_interrupt_between_a_steps_input_and_its_state_keeps_the_result_consistent(monkeypatch):
+    """A second Ctrl-C may land after step k's input is recorded and before its end state is: step k is dropped."""
+    import mpcbook.simulate as simulate_module
+
+    checked = []
+    original = simulate_module.divergence
+
+    def interrupted_at_3(z, z_next, mpc):  # runs between the two appends
+        checked.append(len(checked))
+        if len(checked) == 4:
+            raise KeyboardInterrupt
+        return original(z, z_next, mpc)
+
+    monkeypatch.setattr(simulate_module, "divergence", interrupted_at_3)
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 10)
+    assert res.interrupted and len(res.inputs) == 3 and len(res.states) == 4 and len(res.status) == 3
+    assert len(res.plans) == len(res.infos) == len(res.solve_time_s) == 3 and res.summary["steps"] == 3
+
+
+def test_the_settings_are_plain_json_values():
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 2)
+    assert res.settings["Q"] == list(problem.mpc.Q) and res.settings["R"] == list(problem.mpc.R)
+    assert res.settings["P"] == list(problem.mpc.P)
+    assert res.settings["position_bounds"] == list(problem.position_bounds)
+    assert json.loads(json.dumps(res.settings)) == res.settings  # lists, not tuples: unchanged by a file
+    assert set(res.settings) == {f.name for f in dataclasses.fields(problem.mpc)}
+    assert all(res.settings[f.name] == getattr(problem.mpc, f.name) for f in dataclasses.fields(problem.mpc)
+               if f.name not in ("Q", "R", "P", "position_bounds"))
+
+
 def test_ctrl_c_during_the_last_step_still_marks_the_run_interrupted():
     """Every step ran, but the user asked to stop: the result says so (a script may rely on it)."""
     problem = _problem()

@@ -329,6 +329,21 @@ def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
     assert d["solve_time_s"][1] == res.solve_time_s[1]
 
 
+def test_the_writer_refuses_a_nan_that_got_past_the_conversion_and_leaves_the_old_file(tmp_path, monkeypatch):
+    """Defence in depth: should a non-finite number reach the writer, it raises instead of writing NaN, and the
+    result.json already there (the last checkpoint) is left whole; no temporary file is left beside it."""
+    import mpcbook.simulate as simulate_module
+
+    problem = _problem()
+    res = run_closed_loop(problem, PurePursuit(problem), np.array([0, 0, 10.0, 0, 0, 0]), 3)
+    path = res.to_json(tmp_path / "result.json")
+    before = path.read_text()
+    monkeypatch.setattr(simulate_module.SimulationResult, "to_dict", lambda self: {"summary": {"x": float("nan")}})
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        res.to_json(path)
+    assert path.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["result.json"]
+
+
 def test_a_braking_car_stops_and_stands_without_nan(tmp_path):
     """Braking through vx = 0: the low-speed model and the plant's brakes hold the car; every step runs."""
     problem = _problem()

@@ -170,30 +170,49 @@ class SimulationResult:
         for key in _REQUIRED_KEYS:
             if key not in data:
                 raise ResultError(source, key, "missing (required)")
-        arrays = {}
-        for key, width in (("states", 6), ("inputs", 2), ("reference", 6)):
+
+        def numbers(key: str, value, what: str, width: int | None = None) -> np.ndarray:
+            """``value`` as floats (``null``, how the writer stores a non-finite number, read as NaN)."""
             try:
-                value = np.asarray(data[key], dtype=float).reshape(-1, width)
+                a = np.asarray(_null_as_nan(value), dtype=float)
+                return a if width is None else a.reshape(-1, width)
             except (TypeError, ValueError):
-                raise ResultError(source, key, f"must be a list of rows of {width} numbers") from None
-            arrays[key] = value
+                raise ResultError(source, key, f"must be {what}") from None
+
+        def number(key: str, value, integer: bool = False) -> float:
+            a = numbers(key, value, "an integer" if integer else "a number")
+            if a.ndim or not np.isfinite(a) or (integer and a != np.round(a)):
+                raise ResultError(source, key, "must be an integer" if integer else "must be a finite number")
+            return float(a)
+
+        arrays = {key: numbers(key, data[key], f"a list of rows of {width} numbers", width)
+                  for key, width in (("states", 6), ("inputs", 2), ("reference", 6))}
         steps = len(arrays["inputs"])
         if len(arrays["states"]) != steps + 1:
             raise ResultError(source, "states", f"has {len(arrays['states'])} rows, expected steps + 1 = {steps + 1}")
         for key in ("solve_time_s", "status"):
+            if not isinstance(data[key], list):
+                raise ResultError(source, key, f"must be a list, one entry per step ({steps})")
             if len(data[key]) != steps:
                 raise ResultError(source, key, f"has {len(data[key])} entries, expected one per step ({steps})")
+        ts = number("ts", data["ts"])
         road = data.get("road", {})
+        if not isinstance(road, dict):
+            raise ResultError(source, "road", "must be an object {width_right, width_left}")
+        widths = [number(f"road.{key}", road[key]) if road.get(key) is not None else math.nan
+                  for key in ("width_right", "width_left")]  # null: not known (a file from elsewhere)
+        time_ = numbers("time", data["time"], "a list of numbers") if "time" in data else np.arange(steps + 1) * ts
+        if time_.shape != (steps + 1,):
+            raise ResultError(source, "time", f"has {time_.size} entries, expected steps + 1 = {steps + 1}")
         own = data.get("solver_own_time_s")
         return cls(scenario=str(data["scenario"]), controller=str(data["controller"]),
-                   solver=str(data.get("solver", "")), ts=float(data["ts"]), horizon=int(data["horizon"]),
-                   obstacles=list(data.get("obstacles", [])),
-                   width_right=float(road.get("width_right", math.nan)),
-                   width_left=float(road.get("width_left", math.nan)),
-                   time=np.asarray(data.get("time", np.arange(steps + 1) * float(data["ts"])), dtype=float),
+                   solver=str(data.get("solver", "")), ts=ts, horizon=int(number("horizon", data["horizon"], True)),
+                   obstacles=list(data.get("obstacles", [])), width_right=widths[0], width_left=widths[1],
+                   time=time_,
                    states=arrays["states"], inputs=arrays["inputs"], reference=arrays["reference"],
-                   solve_time_s=[float(x) for x in data["solve_time_s"]], status=[str(s) for s in data["status"]],
-                   plans=[np.asarray(p, dtype=float) for p in data.get("plans", [])],
+                   solve_time_s=[float(x) for x in numbers("solve_time_s", data["solve_time_s"], "a list of numbers")],
+                   status=[str(s) for s in data["status"]],
+                   plans=[numbers("plans", p, "a list of rows of [X, Y]", 2) for p in data.get("plans", [])],
                    infos=[{"solver_time_s": t} for t in own] if own else [],
                    interrupted=bool(data.get("interrupted", False)), terminated=data.get("terminated"),
                    summary=dict(data.get("summary", {})), settings=dict(data.get("settings", {})))
@@ -233,6 +252,15 @@ def load_result(path: str | Path) -> SimulationResult:
     except json.JSONDecodeError as err:
         raise ResultError(str(path), "json", f"not valid JSON: {err}") from None
     return SimulationResult.from_dict(data, str(path))
+
+
+def _null_as_nan(obj):
+    """The reverse of :func:`_finite_json` for numbers: each ``None`` (JSON ``null``) in nested lists as NaN."""
+    if obj is None:
+        return math.nan
+    if isinstance(obj, list):
+        return [_null_as_nan(v) for v in obj]
+    return obj
 
 
 def _finite_json(obj, arrays_done: bool = False):

@@ -154,6 +154,17 @@ def test_each_broken_file_gets_its_own_message(runs, tmp_path):
     assert message(dict(data, states=[[0.0] * 5] * (STEPS + 1))) == (
         f"{path}: states: must be a list of rows of 6 numbers")
     assert message(dict(data, inputs=[[0.0, "fast"]] * STEPS)) == f"{path}: inputs: must be a list of rows of 2 numbers"
+    assert message(dict(data, ts="fast")) == f"{path}: ts: must be a number"
+    assert message(dict(data, ts=None)) == f"{path}: ts: must be a finite number"
+    assert message(dict(data, ts=[0.05, 0.05])) == f"{path}: ts: must be a finite number"
+    assert message(dict(data, horizon=9.5)) == f"{path}: horizon: must be an integer"
+    assert message(dict(data, status="optimal")) == f"{path}: status: must be a list, one entry per step ({STEPS})"
+    assert message(dict(data, solve_time_s=["quick"] * STEPS)) == f"{path}: solve_time_s: must be a list of numbers"
+    assert message(dict(data, time=data["time"][:-1])) == (
+        f"{path}: time: has {STEPS} entries, expected steps + 1 = {STEPS + 1}")
+    assert message(dict(data, road=[2.0, 2.0])) == f"{path}: road: must be an object {{width_right, width_left}}"
+    assert message(dict(data, road={"width_right": "wide"})) == f"{path}: road.width_right: must be a number"
+    assert message(dict(data, plans=[[[0.0, 0.0, 0.0]]] * STEPS)) == f"{path}: plans: must be a list of rows of [X, Y]"
     path.write_bytes(b"\xff\xfe{}")  # not UTF-8
     with pytest.raises(mb.ResultError) as err:
         mb.load_result(path)
@@ -190,6 +201,10 @@ def test_a_file_with_the_required_keys_only_reads_with_the_documented_defaults(r
     assert np.array_equal(res.inputs, lpv.inputs) and np.array_equal(res.reference, lpv.reference)
     assert res.solver == "" and res.label == "lpvmpc" and res.obstacles == [] and res.plans == [] and res.infos == []
     assert math.isnan(res.width_right) and math.isnan(res.width_left)
+    again = mb.load_result(res.save(tmp_path / "again"))  # saved again: the unknown widths are written as null
+    assert json.loads((tmp_path / "again" / "result.json").read_text())["road"] == {"width_right": None,
+                                                                                   "width_left": None}
+    assert np.array_equal(again.states, res.states) and again.status == res.status
     assert np.array_equal(res.time, np.arange(STEPS + 1) * lpv.ts)
     assert res.interrupted is False and res.terminated is None and res.summary == {} and res.settings == {}
     # and the optional keys, when present, are read

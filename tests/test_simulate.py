@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import os
 import signal
 
@@ -327,6 +328,15 @@ def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
     assert d["summary"]["rms_position_error_m"] is None and d["solve_time_s"][2] is None
     assert d["solver_own_time_s"] == [None] * 5  # the test double reports no solver time; the NaN one is null too
     assert d["solve_time_s"][1] == res.solve_time_s[1]
+    # and read back: each null is NaN again, nothing else changed
+    from mpcbook.simulate import load_result
+
+    res.plans[3][4, 1] = np.nan
+    again = load_result(res.to_json(tmp_path / "result.json"))
+    assert math.isnan(again.solve_time_s[2]) and again.solve_time_s[:2] == res.solve_time_s[:2]
+    assert math.isnan(again.plans[3][4, 1]) and np.array_equal(again.plans[2], res.plans[2])
+    assert again.summary["rms_position_error_m"] is None and again.infos[1] == {"solver_time_s": None}
+    assert np.array_equal(again.states, res.states)
 
 
 def test_the_writer_refuses_a_nan_that_got_past_the_conversion_and_leaves_the_old_file(tmp_path, monkeypatch):

@@ -320,6 +320,7 @@ def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
     res.summary["rms_position_error_m"] = float("nan")
     res.solve_time_s[2] = float("inf")
     res.infos[1]["solver_time_s"] = np.float64("nan")
+    res.summary["solve_time_s"]["max"] = float("inf")  # a key of the summary named like a long list of the file
     text = res.to_json(tmp_path / "result.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     d = json.loads(text)
@@ -328,6 +329,7 @@ def test_no_obstacle_gives_null_clearance_and_nan_is_written_as_null(tmp_path):
     assert d["summary"]["rms_position_error_m"] is None and d["solve_time_s"][2] is None
     assert d["solver_own_time_s"] == [None] * 5  # the test double reports no solver time; the NaN one is null too
     assert d["solve_time_s"][1] == res.solve_time_s[1]
+    assert d["summary"]["solve_time_s"]["max"] is None and d["summary"]["solve_time_s"]["min"] > 0
     # and read back: each null is NaN again, nothing else changed
     from mpcbook.simulate import load_result
 
@@ -436,6 +438,26 @@ def test_a_controller_whose_plan_cannot_be_read_is_recorded_as_failed():
     assert res.status == ["optimal", "solver_error", "optimal"] and res.infos[1]["exception"].startswith("IndexError")
     np.testing.assert_array_equal(res.plans[1], np.tile(res.states[1, :2], (problem.mpc.horizon + 1, 1)))
     assert [p.shape for p in res.plans] == [(problem.mpc.horizon + 1, 2)] * 3
+
+
+def test_plans_of_changing_length_are_written_and_read_back(tmp_path):
+    """A controller may shorten its horizon near the end of the road: each step's plan is kept as it was."""
+    from mpcbook.simulate import load_result
+
+    problem = _problem()
+
+    class Shrinking(PurePursuit):
+        def step(self, k, z, u_prev):
+            out = super().step(k, z, u_prev)
+            out.predicted_states = out.predicted_states[: 9 - k]
+            return out
+
+    res = run_closed_loop(problem, Shrinking(problem), np.array([0, 0, 10.0, 0, 0, 0]), 4)
+    assert [p.shape for p in res.plans] == [(9, 2), (8, 2), (7, 2), (6, 2)]
+    d = res.to_dict()
+    assert [len(p) for p in d["plans"]] == [9, 8, 7, 6] and d["plans"][3] == res.plans[3].tolist()
+    again = load_result(res.to_json(tmp_path / "result.json"))
+    assert all(np.array_equal(a, b) for a, b in zip(again.plans, res.plans, strict=True))
 
 
 def test_a_failed_steps_plan_is_the_measured_state_held():

@@ -158,6 +158,8 @@ def test_each_broken_file_gets_its_own_message(runs, tmp_path):
     assert message(dict(data, ts=None)) == f"{path}: ts: must be a finite number"
     assert message(dict(data, ts=[0.05, 0.05])) == f"{path}: ts: must be a finite number"
     assert message(dict(data, horizon=9.5)) == f"{path}: horizon: must be an integer"
+    assert message(dict(data, horizon="ten")) == f"{path}: horizon: must be an integer"
+    assert message(dict(data, time=["soon"] * (STEPS + 1))) == f"{path}: time: must be a list of numbers"
     assert message(dict(data, status="optimal")) == f"{path}: status: must be a list, one entry per step ({STEPS})"
     assert message(dict(data, solve_time_s=["quick"] * STEPS)) == f"{path}: solve_time_s: must be a list of numbers"
     assert message(dict(data, time=data["time"][:-1])) == (
@@ -179,6 +181,9 @@ def test_each_broken_file_gets_its_own_message(runs, tmp_path):
     with pytest.raises(mb.ResultError) as err:
         mb.load_result(tmp_path / "absent.json")
     assert str(err.value) == f"{tmp_path / 'absent.json'}: file: no such file"
+    with pytest.raises(mb.ResultError) as err:  # a dictionary from elsewhere, with no file: named "result"
+        mb.SimulationResult.from_dict({})
+    assert str(err.value) == "result: scenario: missing (required)"
     (tmp_path / "empty").mkdir()
     with pytest.raises(mb.ResultError) as err:  # a folder: its result.json is named
         mb.load_result(tmp_path / "empty")

@@ -623,42 +623,11 @@ def test_incremental_summary_equals_the_whole_run_summary(tmp_path, monkeypatch)
     assert json.loads(ckpt.read_text())["summary"]["clearance_per_obstacle_m"] == clear
 
 
-def test_checkpoints_cost_a_bounded_share_of_the_run(tmp_path, monkeypatch):
-    """With a clock under the test's control: a step takes 10 ms, a write 1 s; a write then waits 19 s."""
-    import mpcbook.simulate as simulate_module
+def _clocked_checkpoints(monkeypatch, step_s: float, write_s: float):
+    """The checkpoints' clock under the test's control: each step takes ``step_s``, each write ``write_s``.
 
-    clock = {"now": 0.0, "writes": 0}
-    monkeypatch.setattr(simulate_module, "_clock", lambda: clock["now"])
-    original = simulate_module.SimulationResult.to_json
-
-    written: list[int] = []
-
-    def slow_write(self, path):
-        clock["now"] += 1.0
-        clock["writes"] += 1
-        written.append(len(self.inputs))
-        return original(self, path)
-
-    monkeypatch.setattr(simulate_module.SimulationResult, "to_json", slow_write)
-
-    class Ticking(PurePursuit):
-        def step(self, k, z, u_prev):
-            clock["now"] += 0.01
-            return super().step(k, z, u_prev)
-
-    problem = _problem()
-    res = run_closed_loop(problem, Ticking(problem), np.array([0, 0, 10.0, 0, 0, 0]), 110,
-                          checkpoint=tmp_path / "r.json")
-    # 110 steps = 1.1 s of steps: the first checkpoint at step 50 (1 s), none after it, then the final write
-    assert clock["writes"] == res.checkpoints == 2
-    assert written == [50, 110]  # the first as soon as 50 steps are done (at 0.5 s), whatever the clock reads
-    assert clock["writes"] - 1 <= 1 + (0.01 * 110) / (1.0 + simulate_module.CHECKPOINT_COST_RATIO) + 1
-    assert json.loads((tmp_path / "r.json").read_text())["summary"]["steps"] == 110
-
-
-def test_each_checkpoint_waits_its_cost_ratio_times_the_last_writes_time(tmp_path, monkeypatch):
-    """A step takes 0.125 s and a write 0.5 s (exact in binary): after a write ending at ``t`` the next one
-    waits until ``t + 19 * 0.5`` s and at least 50 steps, so the writes fall after steps 50, 126, 202."""
+    Returns the list the step count of every write is appended to, and the controller that ticks.
+    """
     import mpcbook.simulate as simulate_module
 
     clock = {"now": 0.0}
@@ -667,7 +636,7 @@ def test_each_checkpoint_waits_its_cost_ratio_times_the_last_writes_time(tmp_pat
     original = simulate_module.SimulationResult.to_json
 
     def timed_write(self, path):
-        clock["now"] += 0.5
+        clock["now"] += write_s
         written.append(len(self.inputs))
         return original(self, path)
 
@@ -675,9 +644,33 @@ def test_each_checkpoint_waits_its_cost_ratio_times_the_last_writes_time(tmp_pat
 
     class Ticking(PurePursuit):
         def step(self, k, z, u_prev):
-            clock["now"] += 0.125
+            clock["now"] += step_s
             return super().step(k, z, u_prev)
 
+    return written, Ticking
+
+
+def test_checkpoints_cost_a_bounded_share_of_the_run(tmp_path, monkeypatch):
+    """A step takes 10 ms, a write 1 s; a write then waits 19 s."""
+    import mpcbook.simulate as simulate_module
+
+    written, Ticking = _clocked_checkpoints(monkeypatch, 0.01, 1.0)
+    problem = _problem()
+    res = run_closed_loop(problem, Ticking(problem), np.array([0, 0, 10.0, 0, 0, 0]), 110,
+                          checkpoint=tmp_path / "r.json")
+    # 110 steps = 1.1 s of steps: the first checkpoint at step 50 (1 s), none after it, then the final write
+    assert len(written) == res.checkpoints == 2
+    assert written == [50, 110]  # the first as soon as 50 steps are done (at 0.5 s), whatever the clock reads
+    assert len(written) - 1 <= 1 + (0.01 * 110) / (1.0 + simulate_module.CHECKPOINT_COST_RATIO) + 1
+    assert json.loads((tmp_path / "r.json").read_text())["summary"]["steps"] == 110
+
+
+def test_each_checkpoint_waits_its_cost_ratio_times_the_last_writes_time(tmp_path, monkeypatch):
+    """A step takes 0.125 s and a write 0.5 s (exact in binary): after a write ending at ``t`` the next one
+    waits until ``t + 19 * 0.5`` s and at least 50 steps, so the writes fall after steps 50, 126, 202."""
+    import mpcbook.simulate as simulate_module
+
+    written, Ticking = _clocked_checkpoints(monkeypatch, 0.125, 0.5)
     s = np.linspace(0, 150, 301)
     problem = ControlProblem(reference=kinematic_reference(s, 0 * s, 0.05), width_right=2.0, width_left=2.0,
                              obstacles=(), mpc=MPCParams())

@@ -114,24 +114,6 @@ def test_save_and_load_round_trip(runs, tmp_path):
         assert again.to_dict() == lpv.to_dict()  # nothing lost on the way through the file
 
 
-@pytest.mark.parametrize("edit, field", [
-    (lambda d: d.pop("states"), "states: missing"),
-    (lambda d: d.update(inputs=d["inputs"][:-1]), "states: has"),
-    (lambda d: d.update(status=d["status"][:-1]), "status: has"),
-    (lambda d: d.update(reference="north"), "reference: must be a list of rows of 6 numbers"),
-])
-def test_load_result_names_the_broken_key(runs, tmp_path, edit, field):
-    data = runs[1].to_dict()
-    edit(data)
-    path = tmp_path / "result.json"
-    path.write_text(json.dumps(data))
-    with pytest.raises(mb.ResultError, match=re.escape(f"{path}: {field}")):
-        mb.load_result(path)
-    path.write_text("{not json")
-    with pytest.raises(mb.ResultError, match="json: not valid JSON"):
-        mb.load_result(tmp_path)
-
-
 def test_each_broken_file_gets_its_own_message(runs, tmp_path):
     """The whole message, word for word: the file, the key and the problem, with the figures that are wrong."""
     data = runs[1].to_dict()
@@ -151,6 +133,9 @@ def test_each_broken_file_gets_its_own_message(runs, tmp_path):
         f"{path}: states: has {STEPS + 1} rows, expected steps + 1 = {STEPS - 1}")
     assert message(dict(data, solve_time_s=data["solve_time_s"] + [0.1])) == (
         f"{path}: solve_time_s: has {STEPS + 1} entries, expected one per step ({STEPS})")
+    assert message(dict(data, status=data["status"][:-1])) == (
+        f"{path}: status: has {STEPS - 1} entries, expected one per step ({STEPS})")
+    assert message(dict(data, reference="north")) == f"{path}: reference: must be a list of rows of 6 numbers"
     assert message(dict(data, states=[[0.0] * 5] * (STEPS + 1))) == (
         f"{path}: states: must be a list of rows of 6 numbers")
     assert message(dict(data, inputs=[[0.0, "fast"]] * STEPS)) == f"{path}: inputs: must be a list of rows of 2 numbers"
@@ -174,7 +159,7 @@ def test_each_broken_file_gets_its_own_message(runs, tmp_path):
     assert (err.value.source, err.value.field) == (str(path), "file") and "\n" not in str(err.value)
     path.write_text("{not json")
     with pytest.raises(mb.ResultError) as err:
-        mb.load_result(path)
+        mb.load_result(tmp_path)  # the folder: its result.json is read
     assert str(err.value) == f"{path}: json: not valid JSON: Expecting property name enclosed in double quotes: " \
                              "line 1 column 2 (char 1)"
     assert (err.value.source, err.value.field) == (str(path), "json")

@@ -7,10 +7,12 @@ from the same runs, in whichever order pytest reaches them.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
-from mpcbook.book import ChapterError, ChapterRun, execute_chapter
+if TYPE_CHECKING:
+    from mpcbook.book import ChapterError, ChapterRun
 
 #: Seconds a chapter cell may run in the tests.
 CELL_TIMEOUT_S = 600
@@ -25,6 +27,8 @@ class ChapterRuns:
 
     def get(self, chapter: Path) -> ChapterRun:
         """The executed chapter (``MPCBOOK_QUICK=1``); a failure is raised again, never re-run."""
+        from mpcbook.book import ChapterError, execute_chapter  # nbformat and nbclient: only where a chapter runs
+
         if chapter not in self._runs:
             workdir = self._factory.mktemp(chapter.stem)
             try:

@@ -48,11 +48,11 @@ def solve_with_clarabel(P, q, A, l, u):
     return np.array(sol.x), sol.obj_val
 
 
-def replay(name, steps=120, **changes):
+def replay(name, steps=120, solver="osqp", **changes):
     """The readable LPVMPC's QPs along its own closed loop on predicted-state feedback (fast)."""
     sc = load_scenario(name)
     problem = sc.control_problem(sc.mpc.with_(**changes))
-    ctrl = LPVMPC(problem)
+    ctrl = LPVMPC(problem, solver=solver)
     z, u = sc.initial_state, np.zeros(2)
     for k in range(steps):
         out = ctrl.step(k, z, u)
@@ -63,14 +63,15 @@ def replay(name, steps=120, **changes):
 @functools.cache
 def _replayed(name, steps, changes):
     ctrl, pairs = None, []
-    for _, ctrl, out in replay(name, steps, **dict(changes)):
+    for _, ctrl, out in replay(name, steps, "clarabel", **dict(changes)):
         pairs.append((ctrl.last_qp, out))
     return ctrl, tuple(pairs)
 
 
 def replayed(steps=75, **changes):
-    """``replay`` on paper-obstacle, run once per option set for this file's tests: the controller and each
-    step's (QP, output). Every step builds a new QP and the tests only read them."""
+    """``replay`` on paper-obstacle with the readable problem solved by Clarabel (interior point, gap 1e-9), run
+    once per option set for this file's tests: the controller and each step's (QP, output), the output being
+    the readable solution of that QP. Every step builds a new QP and the tests only read them."""
     return _replayed("paper-obstacle", steps, tuple(sorted(changes.items())))
 
 
@@ -114,14 +115,12 @@ def test_sparse_osqp_backend_gives_the_readable_plan(changes):
     """Against the readable problem solved by Clarabel (interior point, 1e-9): OSQP through CVXPY once stops
     at its iteration cap with "solved inaccurate" on the soft trust region (4e-5 off), so it is no reference."""
     ctrl, steps = replayed(**changes)
-    layout = ctrl.algorithm.layout
-    sparse = SparseOSQPBackend(layout, ctrl.problem.mpc.solver_tolerance)
-    reference = CvxpyBackend(layout, "clarabel")
-    for qp, _ in steps:
-        res, want = sparse.solve(qp), reference.solve(qp)
+    sparse = SparseOSQPBackend(ctrl.algorithm.layout, ctrl.problem.mpc.solver_tolerance)
+    for qp, want in steps:
+        res = sparse.solve(qp)
         assert res.status == want.status == "optimal"
-        assert np.abs(res.states - want.states).max() < 1e-6
-        assert np.abs(res.inputs - want.inputs).max() < 1e-6
+        assert np.abs(qp.to_world(res.states) - want.predicted_states).max() < 1e-6
+        assert np.abs(res.inputs - want.predicted_inputs).max() < 1e-6
         assert abs(res.info["max_slack"] - want.info["max_slack"]) < 1e-6
 
 

@@ -190,6 +190,7 @@ def test_endless_loops_are_interrupted_and_recorded(edition, tmp_path):
     assert answer["exercises"]["2.3"]["status"] == "time limit"
 
 
+@pytest.mark.slow  # a fresh runner process: about 10 s of imports (nbformat, python-control)
 def test_one_submission_writes_gradescopes_results_json(tmp_path):
     bad = tmp_path / "hw.ipynb"
     bad.write_text("[]", encoding="utf-8")

@@ -81,6 +81,7 @@ def test_a_retry_on_the_reference_schedule_is_computed_alike():
     assert_same_qp(alg.data(1, z, np.zeros(2), reference=True), ref.data(1, z, np.zeros(2), reference=True))
 
 
+@pytest.mark.slow  # the C compiler: about 8 s
 def test_compiled_and_virtual_machine_give_the_same_numbers_and_a_cached_library_is_reused(tmp_path, monkeypatch):
     """The C build (when a compiler is on the machine) equals CasADi's VM; a second controller reuses the library."""
     from mpcbook.controllers import kernel

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from mpcbook.constraints import Obstacle
 from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
-from mpcbook.controllers.backends import BACKENDS, CvxpyBackend, SparseOSQPBackend, make_backend
+from mpcbook.controllers.backends import BACKENDS, CondensedDAQPBackend, CvxpyBackend, SparseOSQPBackend, make_backend
 from mpcbook.controllers.backends.condensed import MAX_CONDITION, input_block_condition
 from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
@@ -122,6 +122,57 @@ def test_sparse_osqp_backend_gives_the_readable_plan(changes):
         assert np.abs(qp.to_world(res.states) - want.predicted_states).max() < 1e-6
         assert np.abs(res.inputs - want.predicted_inputs).max() < 1e-6
         assert abs(res.info["max_slack"] - want.info["max_slack"]) < 1e-6
+
+
+@pytest.mark.parametrize("changes", [*OPTION_SETS, SLIP], ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_condensed_daqp_backend_gives_the_readable_plan(changes):
+    """DAQP on the condensed QP, every step of each option set, against the readable problem solved by Clarabel:
+    the same plan, slack and objective to 1e-6. These QPs come from the readable controller's Algorithm 1, which
+    has no fused kernel, so the backend condenses each one itself."""
+    ctrl, steps = replayed(**changes)
+    daqp = make_backend("daqp", ctrl.algorithm.layout, ctrl.problem.mpc.solver_tolerance)
+    for qp, want in steps:
+        assert qp.block("H") is None
+        res = daqp.solve(qp)
+        assert res.status == want.status == "optimal", res.info
+        assert np.abs(qp.to_world(res.states) - want.predicted_states).max() < 1e-6
+        assert np.abs(res.inputs - want.predicted_inputs).max() < 1e-6
+        assert abs(res.info["max_slack"] - want.info["max_slack"]) < 1e-6
+        objective = want.info["objective"]
+        assert abs(res.info["objective"] - objective) < 1e-6 * max(1.0, abs(objective))
+        assert res.info["solver_status"] == "daqp: solved" and res.info["iterations"] >= 1
+
+
+def test_daqp_is_given_its_tolerance_and_iteration_limit():
+    """DAQP ignores a setting it does not know without a word, so the settings are read back from its workspace."""
+    from mpcbook.controllers.backends.condensed import DAQP_TOLERANCE
+
+    ctrl, steps = replayed()
+    for tolerance in (DAQP_TOLERANCE, 1e-7):
+        daqp = CondensedDAQPBackend(ctrl.algorithm.layout, tolerance)
+        assert daqp.solve(steps[0][0]).status == "optimal"
+        settings = daqp._model.settings
+        assert settings["primal_tol"] == tolerance and settings["iter_limit"] == 2000
+
+
+def test_the_daqp_controller_fuses_the_condensing_into_algorithm_1_up_to_its_horizon():
+    """Up to ``FUSED_HORIZON`` the condensing is part of Algorithm 1's kernel (each QP arrives condensed); beyond
+    it the backend condenses on matrix symbols itself. Both give the readable controller's plan."""
+    from mpcbook.controllers.backends.condensed import FUSED_HORIZON
+
+    sc = load_scenario("paper-obstacle")
+    for horizon, fused in ((8, True), (FUSED_HORIZON, True), (FUSED_HORIZON + 1, False)):
+        problem = sc.control_problem(sc.mpc.with_(horizon=horizon))
+        ctrl, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
+        assert (ctrl.backend.fused is ctrl.backend.qp) == fused and (ctrl.backend.fused is None) == (not fused)
+        assert ctrl.backend.layout.horizon == horizon and ctrl.backend.qp.layout is ctrl.backend.layout
+        z, u = sc.initial_state, np.zeros(2)
+        for k in range(3):
+            out, want = ctrl.step(k, z, u), readable.step(k, z, u)
+            assert (ctrl.last_qp.block("H") is not None) == fused
+            assert out.status == want.status == "optimal"
+            assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
+            z, u = want.predicted_states[1], want.u
 
 
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import time
 import warnings
 from pathlib import Path
 
@@ -173,6 +174,101 @@ def test_the_daqp_controller_fuses_the_condensing_into_algorithm_1_up_to_its_hor
             assert out.status == want.status == "optimal"
             assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
             z, u = want.predicted_states[1], want.u
+
+
+class ScriptedDAQP:
+    """``daqp.Model`` that records its calls; each entry of ``script`` replaces one solve's outcome: an exception
+    to raise, an ``(exitflag, edit)`` pair (``edit`` changes the point DAQP returns), or ``None`` (DAQP's own)."""
+
+    made: list = []
+    script: list = []
+
+    def __init__(self):
+        import daqp
+
+        self.real, self.calls = daqp.Model(), []
+        ScriptedDAQP.made.append(self)
+
+    def setup(self, *args):
+        self.calls.append("setup")
+        return self.real.setup(*args)
+
+    def update(self, **data):
+        self.calls.append("update")
+        return self.real.update(**data)
+
+    @property
+    def settings(self):
+        return self.real.settings
+
+    @settings.setter
+    def settings(self, value):
+        self.real.settings = value
+
+    def solve(self):
+        self.calls.append("solve")
+        x, fval, exitflag, info = self.real.solve()
+        outcome = ScriptedDAQP.script.pop(0) if ScriptedDAQP.script else None
+        if isinstance(outcome, Exception):
+            raise outcome
+        if outcome is not None:
+            exitflag, edit = outcome
+            x = edit(np.array(x))
+        return x, fval, exitflag, info
+
+
+def test_daqp_failures_are_statuses_and_only_a_failed_workspace_is_set_up_again(monkeypatch):
+    """An exception or a failure flag is a ``solver_error`` (the workspace set up afresh next time), an infeasible
+    QP keeps its workspace, a non-finite point is an error, each with DAQP's own words; a solve is never raised."""
+    from types import SimpleNamespace
+
+    ctrl, steps = replayed()
+    qps = [qp for qp, _ in steps[:10]]
+    backend = CondensedDAQPBackend(ctrl.algorithm.layout)
+    backend._daqp = SimpleNamespace(Model=ScriptedDAQP)
+    monkeypatch.setattr(ScriptedDAQP, "made", [])
+    keep = lambda x: x  # noqa: E731
+
+    def nan(x):
+        x[0] = np.nan
+        return x
+
+    monkeypatch.setattr(ScriptedDAQP, "script", [None, RuntimeError("daqp broke"), None, (-4, keep), None,
+                                                 (-1, keep), None, (1, nan), (2, keep), (-9, keep)])
+    expected = [  # status, DAQP's words, the workspace's calls after the solve
+        ("optimal", "daqp: solved", ["setup", "solve"]),
+        ("solver_error", "exception", ["setup", "solve", "update", "solve"]),
+        ("optimal", "daqp: solved", ["setup", "solve"]),
+        ("solver_error", "daqp: iteration limit", ["setup", "solve", "update", "solve"]),
+        ("optimal", "daqp: solved", ["setup", "solve"]),
+        ("infeasible", "daqp: infeasible", ["setup", "solve", "update", "solve"]),
+        ("optimal", "daqp: solved", ["setup", "solve", "update", "solve", "update", "solve"]),
+        ("solver_error", "daqp: solved", ["setup", "solve", "update", "solve", "update", "solve", "update", "solve"]),
+        ("optimal", "daqp: solved (soft constraints violated)", ["setup", "solve"]),
+        ("solver_error", "daqp exitflag -9", ["setup", "solve", "update", "solve"]),
+    ]
+    models = [0, 0, 1, 1, 2, 2, 2, 2, 3, 3]  # which workspace each solve ran in
+    for qp, (status, words, calls), model in zip(qps, expected, models, strict=True):
+        t0 = time.perf_counter()
+        res = backend.solve(qp)
+        wall = time.perf_counter() - t0
+        assert (res.status, res.info["solver_status"]) == (status, words)
+        assert len(ScriptedDAQP.made) == model + 1 and ScriptedDAQP.made[model].calls == calls
+        assert 0.0 <= res.info["solver_time_s"] <= wall
+        assert backend._model is (None if status == "solver_error" else ScriptedDAQP.made[model])
+        if status == "optimal":
+            N = ctrl.algorithm.layout.horizon
+            assert res.states.shape == (N + 1, 6) and res.inputs.shape == (N, 2)
+            assert set(res.info) == {"solver_status", "iterations", "solver_time_s", "objective", "max_slack"}
+        else:
+            assert res.states is None and res.inputs is None
+            assert "objective" not in res.info and "max_slack" not in res.info
+    # the exception's own message is kept
+    monkeypatch.setattr(ScriptedDAQP, "script", [ValueError("singular working set")])
+    res = backend.solve(qps[0])
+    assert res.info == {"solver_status": "exception", "error": "singular working set",
+                        "solver_time_s": res.info["solver_time_s"]}
+    assert res.status == "solver_error" and res.states is None and res.inputs is None and backend._model is None
 
 
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.
@@ -351,14 +447,20 @@ def test_an_ill_conditioned_condensed_qp_is_refused_not_answered_wrongly():
     for k in range(8):
         out = ctrl.step(k, z, u)
         qp = ctrl.last_qp
-        mine, ref = daqp.solve(qp), referee.solve(qp)
+        t0 = time.perf_counter()
+        mine = daqp.solve(qp)
+        wall = time.perf_counter() - t0
+        ref = referee.solve(qp)
         assert ref.status == "optimal"
         if mine.status == "optimal":
             assert np.abs(qp.to_world(mine.states) - qp.to_world(ref.states)).max() < 1e-6, k
             outcomes.append("solved")
         else:
-            assert mine.status == "solver_error" and mine.info["solver_status"].startswith("ill-conditioned"), k
-            assert mine.info["condition"] > MAX_CONDITION
+            condition = mine.info["condition"]
+            assert mine.status == "solver_error" and condition > MAX_CONDITION, k
+            assert mine.info == {"solver_status": f"ill-conditioned: condition number {condition:.1e} of the condensed"
+                                 " Hessian", "condition": condition, "solver_time_s": mine.info["solver_time_s"]}
+            assert 0.0 <= mine.info["solver_time_s"] <= wall and mine.states is None and mine.inputs is None
             outcomes.append("refused")
         z, u = out.predicted_states[1], out.u
     assert "refused" in outcomes and "solved" in outcomes

@@ -432,6 +432,9 @@ def test_the_condition_estimate_is_lapacks_one_norm_bound():
             estimate = input_block_condition(np.pad(H, (0, 3)), n)  # the slacks' (zero) block is left out
             assert exact / 10 <= estimate <= exact * (1 + 1e-6), (n, scale, estimate, exact)
     assert input_block_condition(np.zeros((4, 4)), 4) == np.inf  # not positive definite
+    assert input_block_condition(np.diag([1.0, -1.0]), 2) == np.inf  # indefinite
+    # positive definite, but LAPACK's reciprocal condition number underflows to 0: infinite, not a division by 0
+    assert input_block_condition(np.diag([1e300, 1e-300]), 2) == np.inf
 
 
 def test_an_ill_conditioned_condensed_qp_is_refused_not_answered_wrongly():

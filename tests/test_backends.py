@@ -17,7 +17,7 @@ from mpcbook.constraints import Obstacle
 from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
 from mpcbook.controllers.backends import BACKENDS, CondensedDAQPBackend, CvxpyBackend, SparseOSQPBackend, make_backend
-from mpcbook.controllers.backends.condensed import MAX_CONDITION, input_block_condition
+from mpcbook.controllers.backends.condensed import MAX_CONDITION, CondensedQP, input_block_condition
 from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
@@ -269,6 +269,58 @@ def test_daqp_failures_are_statuses_and_only_a_failed_workspace_is_set_up_again(
     assert res.info == {"solver_status": "exception", "error": "singular working set",
                         "solver_time_s": res.info["solver_time_s"]}
     assert res.status == "solver_error" and res.states is None and res.inputs is None and backend._model is None
+
+
+@pytest.mark.parametrize("changes", [{}, *OPTION_SETS, SLIP], ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_the_condensed_qp_has_the_documented_sizes_and_no_empty_column(changes):
+    """The module notes' ``x = [u, s, t]`` and rows of ``G``, counted; every column of ``G`` holds an entry (a
+    variable without a row would be a slack that nothing uses), and the simple bounds come first. (Rows may be
+    empty: no input reaches ``psi_1``, ``X_1``, ``Y_1``, and an inactive obstacle row is all zeros.)"""
+    ctrl, steps = replayed(**changes)
+    layout, mpc = ctrl.algorithm.layout, ctrl.problem.mpc
+    N, n_obs = mpc.horizon, layout.n_obs
+    soft = mpc.obstacle_constraint == "soft"
+    n_tr = 3 * (N - 1) + N if mpc.trust_region else 0
+    trust_soft = bool(n_tr) and mpc.trust_region_mode == "soft"
+    n_s, n_t = (n_obs * N if soft else 0), (n_tr if trust_soft else 0)
+    axes = sum(any(layout.box_finite[j] for j in pair) for pair in ((0, 1), (2, 3)))
+    rows = 4 * N + axes * N + N + n_obs * N + 2 * N + n_tr * (2 if trust_soft else 1) + (2 * N if mpc.slip_limit else 0)
+    cqp = CondensedQP(layout)
+    assert (cqp.nu, cqp.n_s, cqp.n_t, cqp.n, cqp.m) == (2 * N, n_s, n_t, 2 * N + n_s + n_t, rows)
+    H, f, G, lower, upper, _ = cqp.fill(steps[0][0])
+    assert H.shape == (cqp.n, cqp.n) and f.shape == (cqp.n,) and G.shape == (rows, cqp.n)
+    assert lower.shape == upper.shape == (cqp.n + rows,)
+    assert np.all(np.abs(G).sum(axis=0) > 0)
+    np.testing.assert_array_equal(lower[:cqp.n], np.concatenate([np.tile(layout.input_lower, N), np.zeros(n_s + n_t)]))
+    np.testing.assert_array_equal(upper[:2 * N], np.tile(layout.input_upper, N))
+    assert np.all(upper[2 * N:cqp.n] == 1e30)
+    # the slacks' costs: rho_2 s^2 + rho_1 s on the obstacle slacks, a linear weight on the trust region's
+    slacks = np.arange(2 * N, 2 * N + n_s)
+    np.testing.assert_array_equal(np.diag(H)[slacks], 2.0 * layout.slack_l2)
+    np.testing.assert_array_equal(f[slacks], layout.slack_l1)
+    np.testing.assert_array_equal(f[2 * N + n_s:], layout.trust_weight)
+    np.testing.assert_array_equal(H[2 * N + n_s:, :], 0.0)
+
+
+@pytest.mark.parametrize("box", [(-5.0, np.inf, -np.inf, np.inf), (-np.inf, 60.0, -np.inf, np.inf),
+                                 (-np.inf, np.inf, -2.0, np.inf), (-np.inf, np.inf, -np.inf, 3.0),
+                                 (-np.inf, np.inf, -np.inf, np.inf)])
+def test_a_position_box_with_some_entries_infinite_gets_rows_only_for_its_finite_axes(box):
+    """One row per sample for an axis with a finite bound, none for an axis without: the condensed plan is the
+    readable one's."""
+    x = np.linspace(0.0, 40.0, 61)
+    problem = ControlProblem(reference=kinematic_reference(x, 0.1 * x, 0.05), width_right=1.0, width_left=2.0,
+                             mpc=MPCParams(), position_bounds=box)
+    daqp, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
+    N = problem.mpc.horizon
+    axes = sum(any(np.isfinite(box[j]) for j in pair) for pair in ((0, 1), (2, 3)))
+    assert daqp.backend.qp.m == 4 * N + axes * N + N + 2 * N
+    z, u = np.array([0.0, 0.0, 12.0, 0.0, 0.1, 0.0]), np.zeros(2)
+    for k in range(2):
+        a, b = daqp.step(k, z, u), readable.step(k, z, u)
+        assert a.status == b.status == "optimal"
+        assert np.abs(a.predicted_states - b.predicted_states).max() < 1e-6
+        z, u = b.predicted_states[1], b.u
 
 
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.

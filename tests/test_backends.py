@@ -182,6 +182,8 @@ class ScriptedDAQP:
 
     made: list = []
     script: list = []
+    #: flags DAQP's presolve answers at the next setups and updates (``None``: DAQP's own answer)
+    refusals: list = []
 
     def __init__(self):
         import daqp
@@ -191,11 +193,13 @@ class ScriptedDAQP:
 
     def setup(self, *args):
         self.calls.append("setup")
-        return self.real.setup(*args)
+        flag = ScriptedDAQP.refusals.pop(0) if ScriptedDAQP.refusals else None
+        return self.real.setup(*args) if flag is None else (flag, 0.0)
 
     def update(self, **data):
         self.calls.append("update")
-        return self.real.update(**data)
+        flag = ScriptedDAQP.refusals.pop(0) if ScriptedDAQP.refusals else None
+        return self.real.update(**data) if flag is None else flag
 
     @property
     def settings(self):
@@ -269,6 +273,16 @@ def test_daqp_failures_are_statuses_and_only_a_failed_workspace_is_set_up_again(
     assert res.info == {"solver_status": "exception", "error": "singular working set",
                         "solver_time_s": res.info["solver_time_s"]}
     assert res.status == "solver_error" and res.states is None and res.inputs is None and backend._model is None
+    # the presolve's refusals, at a setup or an update: no solve runs; only an infeasible QP keeps the workspace
+    monkeypatch.setattr(ScriptedDAQP, "refusals", [-1, None, -1, -5])
+    for status, words, made in (("infeasible", "daqp: infeasible (presolve)", 6), ("optimal", "daqp: solved", 7),
+                                ("infeasible", "daqp: infeasible (presolve)", 7),
+                                ("solver_error", "daqp: non-convex (presolve)", 7), ("optimal", "daqp: solved", 8)):
+        res = backend.solve(qps[0])
+        assert (res.status, res.info["solver_status"], len(ScriptedDAQP.made)) == (status, words, made)
+        assert backend._model is (None if status == "solver_error" or made == 6 else ScriptedDAQP.made[-1])
+    assert [m.calls for m in ScriptedDAQP.made[5:]] == [["setup"], ["setup", "solve", "update", "update"],
+                                                         ["setup", "solve"]]
 
 
 @pytest.mark.parametrize("changes", [{}, *OPTION_SETS, SLIP], ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
@@ -321,6 +335,88 @@ def test_a_position_box_with_some_entries_infinite_gets_rows_only_for_its_finite
         assert a.status == b.status == "optimal"
         assert np.abs(a.predicted_states - b.predicted_states).max() < 1e-6
         z, u = b.predicted_states[1], b.u
+
+
+def test_a_violated_row_that_no_input_reaches_makes_the_condensed_qp_infeasible_as_the_readable_one():
+    """Horizon 1 on paper-obstacle, P = 3 Q: from sample 16 the first predicted position, which no input reaches,
+    lies outside the road band, so Problem 2 is infeasible. DAQP's presolve refuses such data at its setup or
+    update; its solve, run anyway, reported "solved" on a plan that crossed the road's edge. Every sample: the
+    readable controller's status and plan, and its objective when solved (P != Q reaches (14a)'s constant)."""
+    sc = load_scenario("paper-obstacle")
+    problem = sc.control_problem(sc.mpc.with_(horizon=1, P=tuple(3.0 * np.asarray(sc.mpc.Q))))
+    daqp, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
+    z, u, statuses, qps = sc.initial_state, np.zeros(2), [], []
+    for k in range(24):
+        out, want = daqp.step(k, z, u), readable.step(k, z, u)
+        assert out.status == want.status, k
+        assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
+        if want.status == "optimal":
+            assert abs(out.info["objective"] - want.info["objective"]) < 1e-6 * max(1.0, abs(want.info["objective"]))
+        else:
+            assert out.info["solver_status"] == "daqp: infeasible (presolve)"
+        statuses.append(want.status)
+        qps.append(readable.last_qp)
+        z, u = want.predicted_states[1], want.u
+    first = statuses.index("infeasible")
+    assert statuses == ["optimal"] * first + ["infeasible"] * (24 - first) and first == 16
+    # a first QP refused at the setup leaves no workspace; one refused at an update keeps it for the next QP
+    backend = CondensedDAQPBackend(daqp.algorithm.layout)
+    t0 = time.perf_counter()
+    res = backend.solve(qps[first])
+    wall = time.perf_counter() - t0
+    assert (res.status, res.info["solver_status"]) == ("infeasible", "daqp: infeasible (presolve)")
+    assert backend._model is None and res.states is None and res.inputs is None
+    assert set(res.info) == {"solver_status", "solver_time_s"} and 0.0 <= res.info["solver_time_s"] <= wall
+    assert backend.solve(qps[first - 1]).status == "optimal"
+    model = backend._model
+    assert backend.solve(qps[first]).status == "infeasible" and backend._model is model
+    again = backend.solve(qps[first - 1])
+    assert again.status == "optimal" and backend._model is model
+    np.testing.assert_allclose(again.inputs, CondensedDAQPBackend(daqp.algorithm.layout).solve(qps[first - 1]).inputs,
+                               rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("changes", [OPTION_SETS[1], OPTION_SETS[2]], ids=["hard", "zoh-relative"])
+def test_the_condensed_rows_are_the_predicted_states_against_their_bounds(changes):
+    """For any inputs ``u``, each row of ``G x`` minus its lower bound is the constraint's own margin on the states
+    rolled out by the prediction ``z_{i+1} = A_i z_i + B_i u_i + c_i``: Table II's box on ``(vx, vy, psi,
+    omega)`` with ``psi`` about ``psi_ref_i`` or 0, the position box, the road band (6) and the obstacle rows (8),
+    on the QPs of the swerve (the car heading across the map's axes, the obstacle's rows active)."""
+    ctrl, steps = replayed(**changes)
+    layout = ctrl.algorithm.layout
+    cqp = CondensedQP(layout)
+    N, n = cqp.N, cqp.n
+    relative = changes.get("heading_bound") == "relative"
+    swerve = [qp for qp, _ in steps if qp.obs_active.sum() >= 3 and abs(qp.z0[4]) > 0.1]  # on the bend, past the disc
+    assert len(swerve) >= 5
+    rng = np.random.default_rng(5)
+    for qp in swerve[:5]:
+        _, _, G, lower, upper, _ = cqp.fill(qp)
+        assert np.all(np.isfinite(qp.box)) and np.ptp(qp.z_ref[1:, 4]) > 0.0
+        u = rng.uniform(-1.0, 1.0, (N, 2))
+        Z = [qp.z0]
+        for i in range(N):
+            Z.append(qp.A[i] @ Z[i] + qp.B[i] @ u[i] + qp.c[i])
+        Z = np.array(Z)
+        y = G[:, :2 * N] @ u.ravel()  # the slacks at 0
+        lo, hi = lower[n:], upper[n:]
+        heading = qp.z_ref[1:, 4] if relative else np.zeros(N)
+        centre = np.column_stack([np.zeros(N), np.zeros(N), heading, np.zeros(N)])
+        state = slice(0, 4 * N)
+        np.testing.assert_allclose((y - lo)[state], (Z[1:, 2:6] - layout.motion_lower - centre).ravel(), atol=1e-9)
+        np.testing.assert_allclose((hi - y)[state], (layout.motion_upper + centre - Z[1:, 2:6]).ravel(), atol=1e-9)
+        for axis in (0, 1):  # X then Y, steps 1..N
+            rows = slice(4 * N + axis * N, 4 * N + (axis + 1) * N)
+            np.testing.assert_allclose((y - lo)[rows], Z[1:, axis] - qp.box[2 * axis], atol=1e-9)
+            np.testing.assert_allclose((hi - y)[rows], qp.box[2 * axis + 1] - Z[1:, axis], atol=1e-9)
+        road = slice(6 * N, 7 * N)
+        along_normal = np.sum(qp.road_normal * Z[1:, :2], axis=1)
+        np.testing.assert_allclose((y - lo)[road], along_normal - qp.road_lower, atol=1e-9)
+        np.testing.assert_allclose((hi - y)[road], qp.road_upper - along_normal, atol=1e-9)
+        obstacle = slice(7 * N, 8 * N)
+        margin = qp.obs_a[0] * Z[1:, 0] + qp.obs_b[0] * Z[1:, 1] - qp.obs_c[0]
+        np.testing.assert_allclose((y - lo)[obstacle], margin, atol=1e-9)
+        assert np.all(hi[obstacle] == 1e30)
 
 
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.

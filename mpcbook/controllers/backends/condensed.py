@@ -345,11 +345,22 @@ class CondensedDAQPBackend:
                 "condition": condition, "solver_time_s": time.perf_counter() - t0})
         try:
             if self._model is None:
-                self._model = self._daqp.Model()
-                self._model.setup(H, f, G, upper, lower)
-                self._model.settings = self.settings
+                model = self._daqp.Model()
+                model.settings = self.settings  # before the setup, whose presolve reads the tolerance
+                flag, _ = model.setup(H, f, G, upper, lower)
+                self._model = model if flag >= 0 else None  # a refused setup leaves no workspace
             else:
-                self._model.update(H=H, f=f, A=G, bupper=upper, blower=lower)
+                flag = self._model.update(H=H, f=f, A=G, bupper=upper, blower=lower)
+            if flag < 0:
+                # DAQP's presolve refused the data before any iteration: a row that no input reaches (the
+                # first predicted position and heading, module notes) lies outside its bounds. Its solve would
+                # then run on data it did not take and report "solved".
+                status = daqp_status(flag)
+                if status != "infeasible":
+                    self._model = None
+                return QPSolution(status, None, None, {
+                    "solver_status": f"{_DAQP_TEXT.get(flag) or f'daqp exitflag {flag}'} (presolve)",
+                    "solver_time_s": time.perf_counter() - t0})
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:  # noqa: BLE001 - a solver failure is a status, not a crash
             self._model = None

@@ -419,6 +419,24 @@ def test_the_condensed_rows_are_the_predicted_states_against_their_bounds(change
         assert np.all(hi[obstacle] == 1e30)
 
 
+@pytest.mark.parametrize("horizon, trust", [(1, "soft"), (2, "soft"), (2, "hard")])
+def test_a_trust_region_at_the_shortest_horizons_gives_the_readable_plan(horizon, trust):
+    """At N = 1 the trust region holds the steering alone (no state of steps 1..N-1); at N = 2 one state row
+    block and two steering rows: the condensed plan, slack and objective are the readable problem's."""
+    sc = load_scenario("paper-obstacle")
+    problem = sc.control_problem(sc.mpc.with_(horizon=horizon, trust_region=0.05, trust_region_mode=trust))
+    daqp, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
+    n_tr = 3 * (horizon - 1) + horizon
+    assert daqp.backend.qp.n_t == (n_tr if trust == "soft" else 0)
+    z, u = sc.initial_state, np.zeros(2)
+    for k in range(3):
+        out, want = daqp.step(k, z, u), readable.step(k, z, u)
+        assert out.status == want.status == "optimal"
+        assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
+        assert abs(out.info["objective"] - want.info["objective"]) < 1e-6 * max(1.0, abs(want.info["objective"]))
+        z, u = want.predicted_states[1], want.u
+
+
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.
 LOW_SPEED = VehicleParams().v_low
 

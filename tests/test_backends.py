@@ -314,6 +314,21 @@ def test_the_condensed_qp_has_the_documented_sizes_and_no_empty_column(changes):
     np.testing.assert_array_equal(f[slacks], layout.slack_l1)
     np.testing.assert_array_equal(f[2 * N + n_s:], layout.trust_weight)
     np.testing.assert_array_equal(H[2 * N + n_s:, :], 0.0)
+    if trust_soft:  # the soft trust region's two blocks: z - t <= centre + r, then z + t >= centre - r
+        first = 4 * N + axes * N + N + n_obs * N + 2 * N
+        t_cols = slice(2 * N + n_s, cqp.n)
+        np.testing.assert_array_equal(G[first:first + n_tr, t_cols], -np.eye(n_tr))
+        np.testing.assert_array_equal(G[first + n_tr:first + 2 * n_tr, t_cols], np.eye(n_tr))
+
+
+def test_the_slip_rows_are_condensed_with_casadis_own_max():
+    """NumPy's ``maximum`` on CasADi symbols works today with a ``FutureWarning`` and is announced to stop: the
+    slip rows' speeds take CasADi's ``fmax``, so building the condensing warns of nothing."""
+    sc = load_scenario("paper-obstacle")
+    layout = QPLayout.from_problem(sc.control_problem(sc.mpc.with_(**SLIP)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert CondensedQP(layout).kernel is not None
 
 
 @pytest.mark.parametrize("box", [(-5.0, np.inf, -np.inf, np.inf), (-np.inf, 60.0, -np.inf, np.inf),

@@ -37,6 +37,11 @@ DAQP solves the QP exactly (to its feasibility tolerance, 1e-9 here); the tests 
 against the readable CVXPY problem's to 1e-6 on every step of the paper's scenarios and the
 robustness suite. Its exit flags map to ``optimal`` (1, 2), ``infeasible`` (-1) and
 ``solver_error`` (every other: cycling, an iteration limit, a non-convex or degenerate start).
+Some rows are constants: no input reaches the first predicted position and heading (``z_1``
+depends on ``u_0`` through ``vx, vy, omega`` only), so the rows on them (``psi_1``'s bound, the
+position box, the road band and the obstacle rows at step 1) are zero in ``G``. When one of them
+lies outside its bounds (the car's next position off the road), DAQP's presolve refuses the data
+at its setup or update, and the QP is ``infeasible`` with no solve, as for the other backends.
 
 **Where condensing cannot be trusted.** Condensing multiplies the prediction's matrices: where
 ``A(p)`` is unstable (forward Euler below about 10 m/s, :ref:`paper notes <euler-low-speed>`)
@@ -352,9 +357,8 @@ class CondensedDAQPBackend:
             else:
                 flag = self._model.update(H=H, f=f, A=G, bupper=upper, blower=lower)
             if flag < 0:
-                # DAQP's presolve refused the data before any iteration: a row that no input reaches (the
-                # first predicted position and heading, module notes) lies outside its bounds. Its solve would
-                # then run on data it did not take and report "solved".
+                # DAQP's presolve refused the data (module notes: a constant row outside its bounds); a solve
+                # would run on data DAQP did not take and report "solved"
                 status = daqp_status(flag)
                 if status != "infeasible":
                     self._model = None

@@ -125,6 +125,22 @@ def test_sparse_osqp_backend_gives_the_readable_plan(changes):
         assert abs(res.info["max_slack"] - want.info["max_slack"]) < 1e-6
 
 
+def stepped_beside_the_readable(ctrl, readable, z, steps):
+    """``ctrl`` and ``readable`` stepped together from ``z``, each on the readable plan's next state: each
+    sample's (output, readable output), with the same status, the same plan to 1e-6 and, when solved, the same
+    objective (relative 1e-6)."""
+    u = np.zeros(2)
+    for k in range(steps):
+        out, want = ctrl.step(k, z, u), readable.step(k, z, u)
+        assert out.status == want.status, k
+        assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6, k
+        if want.status == "optimal":
+            objective = want.info["objective"]
+            assert abs(out.info["objective"] - objective) < 1e-6 * max(1.0, abs(objective)), k
+        yield out, want
+        z, u = want.predicted_states[1], want.u
+
+
 @pytest.mark.parametrize("changes", [*OPTION_SETS, SLIP], ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
 def test_condensed_daqp_backend_gives_the_readable_plan(changes):
     """DAQP on the condensed QP, every step of each option set, against the readable problem solved by Clarabel:
@@ -167,13 +183,8 @@ def test_the_daqp_controller_fuses_the_condensing_into_algorithm_1_up_to_its_hor
         ctrl, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
         assert (ctrl.backend.fused is ctrl.backend.qp) == fused and (ctrl.backend.fused is None) == (not fused)
         assert ctrl.backend.layout.horizon == horizon and ctrl.backend.qp.layout is ctrl.backend.layout
-        z, u = sc.initial_state, np.zeros(2)
-        for k in range(3):
-            out, want = ctrl.step(k, z, u), readable.step(k, z, u)
-            assert (ctrl.last_qp.block("H") is not None) == fused
-            assert out.status == want.status == "optimal"
-            assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
-            z, u = want.predicted_states[1], want.u
+        for _, want in stepped_beside_the_readable(ctrl, readable, sc.initial_state, 3):
+            assert want.status == "optimal" and (ctrl.last_qp.block("H") is not None) == fused
 
 
 class ScriptedDAQP:
@@ -344,12 +355,8 @@ def test_a_position_box_with_some_entries_infinite_gets_rows_only_for_its_finite
     N = problem.mpc.horizon
     axes = sum(any(np.isfinite(box[j]) for j in pair) for pair in ((0, 1), (2, 3)))
     assert daqp.backend.qp.m == 4 * N + axes * N + N + 2 * N
-    z, u = np.array([0.0, 0.0, 12.0, 0.0, 0.1, 0.0]), np.zeros(2)
-    for k in range(2):
-        a, b = daqp.step(k, z, u), readable.step(k, z, u)
-        assert a.status == b.status == "optimal"
-        assert np.abs(a.predicted_states - b.predicted_states).max() < 1e-6
-        z, u = b.predicted_states[1], b.u
+    for _, want in stepped_beside_the_readable(daqp, readable, np.array([0.0, 0.0, 12.0, 0.0, 0.1, 0.0]), 2):
+        assert want.status == "optimal"
 
 
 def test_a_violated_row_that_no_input_reaches_makes_the_condensed_qp_infeasible_as_the_readable_one():
@@ -361,18 +368,12 @@ def test_a_violated_row_that_no_input_reaches_makes_the_condensed_qp_infeasible_
     sc = load_scenario("paper-obstacle")
     problem = sc.control_problem(sc.mpc.with_(horizon=1, P=tuple(3.0 * np.asarray(sc.mpc.Q))))
     daqp, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
-    z, u, statuses, qps = sc.initial_state, np.zeros(2), [], []
-    for k in range(24):
-        out, want = daqp.step(k, z, u), readable.step(k, z, u)
-        assert out.status == want.status, k
-        assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
-        if want.status == "optimal":
-            assert abs(out.info["objective"] - want.info["objective"]) < 1e-6 * max(1.0, abs(want.info["objective"]))
-        else:
+    statuses, qps = [], []
+    for out, want in stepped_beside_the_readable(daqp, readable, sc.initial_state, 24):
+        if want.status != "optimal":
             assert out.info["solver_status"] == "daqp: infeasible (presolve)"
         statuses.append(want.status)
         qps.append(readable.last_qp)
-        z, u = want.predicted_states[1], want.u
     first = statuses.index("infeasible")
     assert statuses == ["optimal"] * first + ["infeasible"] * (24 - first) and first > 0  # 16 when measured
     # a first QP refused at the setup leaves no workspace; one refused at an update keeps it for the next QP
@@ -444,13 +445,8 @@ def test_a_trust_region_at_the_shortest_horizons_gives_the_readable_plan(horizon
     daqp, readable = LPVMPC(problem, solver="daqp"), LPVMPC(problem, solver="clarabel")
     n_tr = 3 * (horizon - 1) + horizon
     assert daqp.backend.qp.n_t == (n_tr if trust == "soft" else 0)
-    z, u = sc.initial_state, np.zeros(2)
-    for k in range(3):
-        out, want = daqp.step(k, z, u), readable.step(k, z, u)
-        assert out.status == want.status == "optimal"
-        assert np.abs(out.predicted_states - want.predicted_states).max() < 1e-6
-        assert abs(out.info["objective"] - want.info["objective"]) < 1e-6 * max(1.0, abs(want.info["objective"]))
-        z, u = want.predicted_states[1], want.u
+    for _, want in stepped_beside_the_readable(daqp, readable, sc.initial_state, 3):
+        assert want.status == "optimal"
 
 
 #: Below this scheduled speed (m/s, the low-speed model's v_low) Lockstep does not compare the backends.

@@ -5,6 +5,7 @@ Usage (from the repository root, with the ``mutation`` extra installed; ``make m
     python tools/mutation.py                        # every module of tools/mutation.toml, one by one
     python tools/mutation.py mpcbook/metrics.py     # one module
     python tools/mutation.py mpcbook/metrics.py --survivors   # re-test only the last run's survivors
+    python tools/mutation.py mpcbook/metrics.py --resume      # go on with a stopped run
 
 Each module is mutated on its own, in a scratch copy of the package and the tests under
 ``build/mutation/<module>/`` (mutmut's ``mutants/`` folder lives there), with the test files the
@@ -16,7 +17,10 @@ Equivalent mutants (changes no test can detect) are listed, each with a one-line
 ``tools/mutation-equivalents.toml``; they are matched by module, function and the changed
 lines (not by mutmut's mutant number, which moves when the code changes) and excluded from
 ``M``. A timeout counts as killed (the tests did not pass); a mutant no selected test reaches
-counts as a survivor.
+counts as a survivor. A run stopped by Ctrl-C still writes its figures: the mutants it had not
+tested yet are reported as *not tested* (neither killed nor surviving), and ``--resume`` tests
+them, keeping mutmut's verdicts of the rest (mutmut itself forgets the verdicts that a changed
+function or a changed test file may have changed).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from fnmatch import fnmatch
 from pathlib import Path
@@ -41,9 +46,11 @@ TABLE = ROOT / "tools" / "mutation.toml"
 EQUIVALENTS = ROOT / "tools" / "mutation-equivalents.toml"
 BUILD = ROOT / "build" / "mutation"
 
-#: mutmut's verdicts, grouped: detected, not detected, not run (neither counted).
+#: mutmut's verdicts, grouped: detected, not detected, not run yet (a stopped run; not counted).
+#: Anything else (a pragma, a type checker) is not counted either.
 KILLED = ("killed", "timeout", "segfault")
-SURVIVED = ("survived", "no tests", "suspicious", "not checked", "check was interrupted by user")
+SURVIVED = ("survived", "no tests", "suspicious")
+NOT_TESTED = ("not checked", "check was interrupted by user")
 
 
 class UsageError(Exception):
@@ -78,6 +85,9 @@ class ModuleReport:
     load_after: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mutmut_exit_code: int = 0
     partial: bool = False  # only the last run's survivors were run again (--survivors)
+    untested: list[str] = field(default_factory=list)  # mutants a stopped run had not tested yet
+    stopped: bool = False  # the run was stopped (Ctrl-C) before mutmut had tested every mutant
+    resumed: bool = False  # went on from a stopped run's verdicts (--resume); `seconds` is this part
     source_sha256: str = ""
     function_sha: dict[str, str] = field(default_factory=dict)  # per function, to re-run what changed
     killed_by_function: dict[str, int] = field(default_factory=dict)
@@ -165,11 +175,20 @@ def _changed_lines(diff: str) -> tuple[str, str]:
     return "\n".join(before), "\n".join(after)
 
 
-def _prepare(work: Path, module: str, tests: list[str], pytest_args: list[str]) -> None:
-    """A scratch copy of the package, the tests and the README, with mutmut's settings for this module."""
-    if work.exists():
-        shutil.rmtree(work)
-    work.mkdir(parents=True)
+def _prepare(work: Path, module: str, tests: list[str], pytest_args: list[str], resume: bool = False) -> None:
+    """A scratch copy of the package, the tests and the README, with mutmut's settings for this module.
+
+    With ``resume`` mutmut's folder ``mutants/`` (its mutants and verdicts) is kept and only the
+    copies are renewed, so mutmut sees what changed since the stopped run.
+    """
+    if resume:
+        for name in ("mpcbook", "tests", "README.md", "pyproject.toml"):
+            target = work / name
+            shutil.rmtree(target) if target.is_dir() else target.unlink(missing_ok=True)
+    else:
+        if work.exists():
+            shutil.rmtree(work)
+        work.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis")
     shutil.copytree(ROOT / "mpcbook", work / "mpcbook", ignore=ignore)
     shutil.copytree(ROOT / "tests", work / "tests", ignore=ignore)
@@ -189,13 +208,27 @@ def _prepare(work: Path, module: str, tests: list[str], pytest_args: list[str]) 
     (work / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text() + "\n".join(lines) + "\n")
 
 
-def _run_mutmut(work: Path, names: list[str], workers: int) -> int:
+def _run_mutmut(work: Path, names: list[str], workers: int) -> tuple[int, bool]:
+    """Run mutmut in ``work``: ``(its exit code, whether Ctrl-C stopped it)``.
+
+    mutmut writes each mutant's verdict as it comes, so a stopped run keeps what it tested. Ctrl-C
+    reaches mutmut too (same process group); it is given a minute to stop its workers.
+    """
     mutmut = Path(sys.executable).with_name("mutmut")
     if not mutmut.exists():
         raise UsageError("mutmut is not installed: `make mutation` installs it (the `mutation` extra)")
     env = dict(os.environ, MPLBACKEND="Agg", MPCBOOK_QUICK="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     cmd = [str(mutmut), "run", "--max-children", str(workers), *names]
-    return subprocess.run(cmd, cwd=work, env=env).returncode
+    process = subprocess.Popen(cmd, cwd=work, env=env)
+    try:
+        return process.wait(), False
+    except KeyboardInterrupt:
+        try:
+            process.wait(timeout=60)
+        except (subprocess.TimeoutExpired, KeyboardInterrupt):
+            process.kill()
+            process.wait()
+        return process.returncode, True
 
 
 def _verdicts(work: Path, module: str) -> dict[str, str]:
@@ -228,21 +261,40 @@ def _match(mutant: Mutant, module: str, equivalents: list[dict]) -> dict | None:
 
 
 def mutate_module(module: str, tests: list[str], pytest_args: list[str], equivalents: list[dict],
-                  workers: int, names: list[str] | None = None) -> ModuleReport:
-    """Mutate one module, run its tests against every mutant (or ``names``), classify the rest."""
-    report = ModuleReport(module=module, tests=tests, partial=names is not None,
+                  workers: int, names: list[str] | None = None, resume: bool = False) -> ModuleReport:
+    """Mutate one module, run its tests against every mutant (or ``names``), classify the rest.
+
+    With ``resume`` the module's last run (``build/mutation/<module>/``) goes on where it stopped.
+    """
+    work = BUILD / _slug(module)
+    if resume and not (work / "mutants" / f"{module}.meta").is_file():
+        raise UsageError(f"{module}: no earlier run in {work} to resume; run it without --resume")
+    report = ModuleReport(module=module, tests=tests, partial=names is not None, resumed=resume,
                           load_before=os.getloadavg(), source_sha256=_sha256(ROOT / module))
     # the hashes of the code that is mutated, taken now: the tree may change during a long run
     report.function_sha = function_shas(ROOT / module)
-    work = BUILD / _slug(module)
     t0 = time.perf_counter()
-    _prepare(work, module, tests, pytest_args)
-    report.mutmut_exit_code = _run_mutmut(work, names or [], workers)
+    _prepare(work, module, tests, pytest_args, resume=resume)
+    report.mutmut_exit_code, report.stopped = _run_mutmut(work, names or [], workers)
     report.seconds = time.perf_counter() - t0
     report.load_after = os.getloadavg()
     verdicts = _verdicts(work, module)
     if names is not None:
         verdicts = {n: s for n, s in verdicts.items() if n in names or any(fnmatch(n, g) for g in names)}
+    classify(report, verdicts, lambda name: _diff(work, module, name), equivalents, every_mutant=names is None)
+    return report
+
+
+def classify(report: ModuleReport, verdicts: dict[str, str], diff: Callable[[str], str], equivalents: list[dict],
+             every_mutant: bool = True) -> None:
+    """Count mutmut's ``verdicts`` (``{mutant name: status}``) into ``report``.
+
+    Killed (a timeout and a crash count as killed), surviving, equivalent (a survivor listed in
+    ``equivalents``), not tested (a stopped run) or not counted (a pragma, a type checker).
+    ``diff(name)`` is the mutant's unified diff; with ``every_mutant`` a listed equivalent of the
+    module that matched no survivor is reported as stale.
+    """
+    module = report.module
     report.total = len(verdicts)
     matched: set[int] = set()
     for name, status in sorted(verdicts.items(), key=lambda item: _sort_key(item[0])):
@@ -252,10 +304,13 @@ def mutate_module(module: str, tests: list[str], pytest_args: list[str], equival
             report.killed += 1
             report.killed_by_function[function] = report.killed_by_function.get(function, 0) + 1
             continue
+        if status in NOT_TESTED:
+            report.untested.append(name)
+            continue
         if status not in SURVIVED:  # skipped by a pragma or a type checker: not counted
             continue
-        before, after = _changed_lines(_diff(work, module, name))
-        mutant = Mutant(name=name, function=_function_name(name), status=status, before=before, after=after)
+        before, after = _changed_lines(diff(name))
+        mutant = Mutant(name=name, function=function, status=status, before=before, after=after)
         entry = _match(mutant, module, equivalents)
         if entry is not None:
             mutant.reason = entry["reason"]
@@ -263,10 +318,10 @@ def mutate_module(module: str, tests: list[str], pytest_args: list[str], equival
             report.equivalent.append(mutant)
         else:
             report.survived.append(mutant)
-    if names is None:
+    # a stopped run has not seen every mutant, so an unmatched entry is not known to be stale
+    if every_mutant and not report.untested:
         report.stale_equivalents = [f"{e['function']}: {e['before']} -> {e['after']}" for e in equivalents
                                     if e["module"] == module and id(e) not in matched]
-    return report
 
 
 def _sort_key(name: str) -> tuple[str, int]:
@@ -280,8 +335,12 @@ def print_report(report: ModuleReport) -> None:
     print(f"== {report.module} (tests: {', '.join(report.tests)})")
     print(f"mutation score: {report.killed}/{report.counted} killed ({100 * report.score:.1f} %)"
           f"{' [survivors re-tested only]' if report.partial else ''}; {len(report.equivalent)} equivalent"
-          f" excluded; {report.total} mutants; {report.seconds:.0f} s (load {report.load_before[0]:.1f}"
-          f" -> {report.load_after[0]:.1f} on {os.cpu_count()} cores)")
+          f" excluded; {report.total} mutants; {report.seconds:.0f} s{' (resumed)' if report.resumed else ''}"
+          f" (load {report.load_before[0]:.1f} -> {report.load_after[0]:.1f} on {os.cpu_count()} cores)")
+    if report.untested:
+        print(f"  NOT FINISHED: {len(report.untested)} of the {report.total} mutants not tested"
+              f"{' (stopped by Ctrl-C)' if report.stopped else ''}; the score is over the tested ones;"
+              f" `--resume` goes on")
     for title, mutants in (("survivors", report.survived), ("equivalent (not counted)", report.equivalent)):
         if mutants:
             print(f"{title}:")
@@ -313,7 +372,9 @@ def write_reports(reports: list[ModuleReport]) -> None:
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for module, r in sorted(doc["modules"].items()):
         survivors = ", ".join(f"{m['function']}" for m in r["survived"]) or "none"
-        lines.append(f"| {module} | {r['killed']}/{r['counted']} | {100 * r['score']:.1f} % | {len(r['equivalent'])}"
+        unfinished = f" ({len(r['untested'])} of {r['total']} not tested)" if r.get("untested") else ""
+        lines.append(f"| {module} | {r['killed']}/{r['counted']}{unfinished} | {100 * r['score']:.1f} %"
+                     f" | {len(r['equivalent'])}"
                      f" | {survivors} | {r['seconds']:.0f} s | {r['load_before'][0]:.1f}-{r['load_after'][0]:.1f} |")
     (BUILD / "report.md").write_text("\n".join(lines) + "\n")
 
@@ -324,8 +385,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("modules", nargs="*", help="module paths as in tools/mutation.toml (default: all)")
     parser.add_argument("--survivors", action="store_true",
                         help="re-test only the survivors of the module's last run (after adding tests)")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on with the module's stopped run, keeping mutmut's verdicts (not with --survivors)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="mutants tested at once")
     args = parser.parse_args(argv)
+    if args.resume and args.survivors:
+        parser.error("--resume and --survivors do not go together")
     try:
         table, pytest_args = load_table()
         equivalents = load_equivalents()
@@ -344,11 +409,13 @@ def main(argv: list[str] | None = None) -> int:
                            if now.get(f) != previous["function_sha"].get(f)}
                 # the previous survivors of unchanged functions, and every mutant of a changed one
                 names = [m["name"] for m in previous["survived"] if m["function"] not in changed]
+                names += [n for n in previous.get("untested", []) if _function_name(n) not in changed]
                 names += [_mangled(module, f) for f in sorted(changed) if f in now]
                 if not names:
                     print(f"{module}: nothing to re-test (no survivors, no changed function)")
                     continue
-            report = mutate_module(module, table[module], pytest_args, equivalents, args.workers, names)
+            report = mutate_module(module, table[module], pytest_args, equivalents, args.workers, names,
+                                   resume=args.resume)
             if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed
                 kept = {f: n for f, n in previous["killed_by_function"].items() if f not in changed}
                 report.killed += sum(kept.values())
@@ -363,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
             print_report(report)
             write_reports([report])
             reports.append(report)
+            if report.stopped:  # Ctrl-C: what was tested is written; the next modules are not started
+                print(f"stopped; wrote {BUILD / 'report.md'} and report.json", file=sys.stderr)
+                return 130
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

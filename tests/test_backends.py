@@ -6,8 +6,10 @@ import functools
 import time
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 
 import clarabel
+import cvxpy as cp
 import numpy as np
 import osqp
 import pytest
@@ -18,7 +20,7 @@ from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
 from mpcbook.controllers.backends import BACKENDS, CondensedDAQPBackend, CvxpyBackend, SparseOSQPBackend, make_backend
 from mpcbook.controllers.backends.condensed import MAX_CONDITION, CondensedQP, input_block_condition
-from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER
+from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER, _polished
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
@@ -934,3 +936,77 @@ def test_the_sparse_qps_state_rows_carry_table_iis_box_and_the_heading_about_the
                              np.full(N, mpc.vy_max), psi_ref + mpc.psi_max, np.full(N, mpc.omega_max)])
     np.testing.assert_array_equal(l[rows], lower)
     np.testing.assert_array_equal(u[rows], upper)
+
+
+#: CVXPY's words when a solver reports an inaccurate solution (cvxpy/problems/problem.py), a UserWarning.
+CVXPY_INACCURATE = ("Solution may be inaccurate. Try another solver, adjusting the solver settings, or solve with "
+                    "verbose=True for more information.")
+
+
+def test_the_readable_backend_silences_cvxpys_inaccurate_solution_warning_and_no_other(recorded, monkeypatch):
+    """An inaccurate solve is recorded as ``optimal_inaccurate``; CVXPY's warning about it would repeat that
+    at every such sample, so it alone is silenced: any other warning of the solve reaches the caller."""
+    sparse, (qp0, _) = recorded
+    readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
+    original = readable.problem.solve
+
+    def solve(**kwargs):
+        out = original(**kwargs)
+        warnings.warn(CVXPY_INACCURATE, UserWarning, stacklevel=1)
+        warnings.warn("another warning of the solve", UserWarning, stacklevel=1)
+        warnings.warn("Solution may be inaccurate, says another library", RuntimeWarning, stacklevel=1)
+        return out
+
+    monkeypatch.setattr(readable.problem, "solve", solve)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        sol = readable.solve(qp0)
+    assert sol.status == "optimal"
+    assert [(type(w.message), str(w.message)) for w in seen] == [
+        (UserWarning, "another warning of the solve"),
+        (RuntimeWarning, "Solution may be inaccurate, says another library")]
+
+
+def test_a_solver_exception_in_the_readable_backend_is_a_solver_error_with_the_solver_time_spent(recorded,
+                                                                                                 monkeypatch):
+    """CVXPY raising ``SolverError`` gives a ``solver_error`` with its words; when it is the cold restart
+    that raises, the time of the warm solve before it is still counted."""
+    sparse, (qp0, qp1) = recorded
+    readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
+    original = readable.problem.solve
+
+    def failing(**kwargs):
+        raise cp.SolverError("injected failure")
+
+    monkeypatch.setattr(readable.problem, "solve", failing)
+    sol = readable.solve(qp0)
+    assert (sol.status, sol.states, sol.inputs) == ("solver_error", None, None)
+    assert sol.info == {"solver_status": "SolverError", "error": "injected failure", "solver_time_s": 0.0}
+
+    def cold_fails(**kwargs):
+        if not kwargs["warm_start"]:
+            raise cp.SolverError("the cold restart failed")
+        return original(**kwargs)
+
+    monkeypatch.setattr(readable.problem, "solve", cold_fails)
+    readable.solve(qp0)  # a first solve: afterwards OSQP has a start
+    RecordingOSQP.edit = unpolished  # the warm solve's polish fails: restarted cold, which raises
+    sol = readable.solve(qp1)
+    warm = RecordingOSQP.results[-1]
+    assert (sol.status, sol.states, sol.inputs) == ("solver_error", None, None)
+    assert sol.info == {"solver_status": "SolverError", "error": "the cold restart failed",
+                        "solver_time_s": warm.info.run_time}
+    assert warm.info.run_time > 0
+
+
+@pytest.mark.parametrize("extra_stats,polished", [
+    (SimpleNamespace(info=SimpleNamespace(status_polish=-1)), False),  # OSQP: polishing failed
+    (SimpleNamespace(info=SimpleNamespace(status_polish=1)), True),  # polished
+    (SimpleNamespace(info=SimpleNamespace(status_polish=0)), True),  # not run: nothing failed
+    (SimpleNamespace(info=SimpleNamespace()), True),  # an OSQP without the field
+    (SimpleNamespace(), True),  # no OSQP info at all
+    (None, True),  # Clarabel: CVXPY passes on no extra statistics
+])
+def test_only_a_failed_polish_counts_as_unpolished(extra_stats, polished):
+    prob = SimpleNamespace(solver_stats=SimpleNamespace(extra_stats=extra_stats))
+    assert _polished(prob) is polished

@@ -1010,3 +1010,32 @@ def test_a_solver_exception_in_the_readable_backend_is_a_solver_error_with_the_s
 def test_only_a_failed_polish_counts_as_unpolished(extra_stats, polished):
     prob = SimpleNamespace(solver_stats=SimpleNamespace(extra_stats=extra_stats))
     assert _polished(prob) is polished
+
+
+def test_the_readable_backend_keeps_an_inaccurate_plan_and_gives_none_at_the_iteration_cap(recorded, monkeypatch):
+    """OSQP's "solved inaccurate" is ``optimal_inaccurate`` with its plan, and CVXPY's warning about it does
+    not escape (warnings fail here). At the iteration cap, warm and then cold, CVXPY still holds OSQP's
+    last iterate (status ``user_limit``), but that is no solution: ``solver_error`` without a plan."""
+    sparse, (qp0, qp1) = recorded
+    readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
+    want = readable.solve(qp0)
+    readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
+
+    def inaccurate(res):
+        res.info.status_val, res.info.status = osqp.SolverStatus.OSQP_SOLVED_INACCURATE, "solved inaccurate"
+
+    RecordingOSQP.edit = inaccurate
+    sol = readable.solve(qp0)  # a first solve: no restart
+    assert sol.status == "optimal_inaccurate" and sol.info["cvxpy_status"] == cp.OPTIMAL_INACCURATE
+    assert sol.info["solver_status"] == "solved inaccurate" and sol.info["cold_restart"] is False
+    np.testing.assert_array_equal(sol.states, want.states)
+    np.testing.assert_array_equal(sol.inputs, want.inputs)
+    assert sol.info["objective"] == want.info["objective"]
+
+    original = readable.problem.solve
+    monkeypatch.setattr(readable.problem, "solve", lambda **kwargs: original(**{**kwargs, "max_iter": 1}))
+    sol = readable.solve(qp1)
+    assert sol.info["cvxpy_status"] == cp.USER_LIMIT and readable.z.value is not None
+    assert (sol.status, sol.states, sol.inputs) == ("solver_error", None, None)
+    assert sol.info["cold_restart"] is True and sol.info["iterations"] == 1
+    assert "objective" not in sol.info

@@ -1039,3 +1039,29 @@ def test_the_readable_backend_keeps_an_inaccurate_plan_and_gives_none_at_the_ite
     assert (sol.status, sol.states, sol.inputs) == ("solver_error", None, None)
     assert sol.info["cold_restart"] is True and sol.info["iterations"] == 1
     assert "objective" not in sol.info
+
+
+@pytest.mark.parametrize("changes", [{"obstacle_constraint": "soft"},
+                                     {"trust_region": 0.05, "obstacle_constraint": "hard"}, SLIP],
+                         ids=["soft", "soft trust region", "slip bound"])
+def test_the_readable_problem_names_its_variables_and_parameters_as_documented(changes):
+    """Printed or looked up, Problem 2 reads in the paper's names: each variable and parameter carries the
+    name and the shape its class documents, and ``params`` is every parameter of the problem, by its name."""
+    sc = load_scenario("paper-obstacle")
+    mpc = sc.mpc.with_(**changes)
+    layout = QPLayout.from_problem(sc.control_problem(mpc))
+    backend = CvxpyBackend(layout)
+    N, n = mpc.horizon, layout.n_obs
+    soft, trust, slip = mpc.obstacle_constraint == "soft", bool(mpc.trust_region), bool(mpc.slip_limit)
+    variables = {"z": (6, N + 1), "u": (2, N), **({"s": (n, N)} if soft else {}),
+                 **({"t": (4 * N - 3,)} if trust else {})}
+    got = [v for v in (backend.z, backend.u, backend.s, backend.t) if v is not None]
+    assert {v.name(): v.shape for v in got} == variables
+    assert {v.name() for v in backend.problem.variables()} == set(variables)
+    parameters = {"z_k": (6,), "A": (6, 6 * N), "B": (6, 2 * N), "c": (6, N), "z_ref": (6, N + 1), "u_prev": (2,),
+                  "position_box": (4,), "road": (4, N), "obstacle": (3 * n, N),
+                  **({"z_bar": (3, N), "delta_bar": (N,)} if trust else {}),
+                  **({"inv_v_bar": (N + 1,)} if slip else {})}
+    assert {name: p.shape for name, p in backend.params.items()} == parameters
+    assert all(p.name() == name for name, p in backend.params.items())
+    assert {id(p) for p in backend.problem.parameters()} == {id(p) for p in backend.params.values()}

@@ -20,7 +20,7 @@ from mpcbook.controllers import make_controller
 from mpcbook.controllers.algorithm1 import Algorithm1
 from mpcbook.controllers.backends import BACKENDS, CondensedDAQPBackend, CvxpyBackend, SparseOSQPBackend, make_backend
 from mpcbook.controllers.backends.condensed import MAX_CONDITION, CondensedQP, input_block_condition
-from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER, _polished
+from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER, _polished, _solver_text, _solver_time
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
@@ -1065,3 +1065,27 @@ def test_the_readable_problem_names_its_variables_and_parameters_as_documented(c
     assert {name: p.shape for name, p in backend.params.items()} == parameters
     assert all(p.name() == name for name, p in backend.params.items())
     assert {id(p) for p in backend.problem.parameters()} == {id(p) for p in backend.params.values()}
+
+
+@pytest.mark.parametrize("solver_stats,seconds", [
+    (SimpleNamespace(solve_time=0.25), 0.25),
+    (SimpleNamespace(solve_time=0), 0.0),
+    (SimpleNamespace(solve_time=None), 0.0),  # a solver that reports no time
+    (SimpleNamespace(solve_time=float("nan")), 0.0),
+    (SimpleNamespace(solve_time=float("inf")), 0.0),
+    (None, 0.0),  # no statistics at all (a solve that raised)
+])
+def test_the_readable_backends_solver_time_is_the_solvers_own_or_zero_when_unknown(solver_stats, seconds):
+    got = _solver_time(SimpleNamespace(solver_stats=solver_stats))
+    assert type(got) is float and got == seconds
+
+
+@pytest.mark.parametrize("extra_stats,text", [
+    (SimpleNamespace(info=SimpleNamespace(status="solved inaccurate")), "solved inaccurate"),  # OSQP's words
+    (SimpleNamespace(info=SimpleNamespace()), "optimal_inaccurate"),  # an info without a status: CVXPY's
+    (SimpleNamespace(), "optimal_inaccurate"),
+    (None, "optimal_inaccurate"),  # Clarabel: CVXPY passes on no extra statistics
+])
+def test_the_readable_backends_status_text_is_osqps_own_else_cvxpys(extra_stats, text):
+    prob = SimpleNamespace(status=cp.OPTIMAL_INACCURATE, solver_stats=SimpleNamespace(extra_stats=extra_stats))
+    assert _solver_text(prob) == text

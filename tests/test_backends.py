@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 import warnings
@@ -24,7 +25,7 @@ from mpcbook.controllers.backends.cvxpy_qp import OSQP_MAX_ITER, _polished, _sol
 from mpcbook.controllers.backends.osqp_sparse import SparseQP
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
-from mpcbook.controllers.qp import QPLayout, QPSolution
+from mpcbook.controllers.qp import QPLayout, QPSolution, StageQP, slip_speeds
 from mpcbook.params import MPCParams, VehicleParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
@@ -1089,3 +1090,111 @@ def test_the_readable_backends_solver_time_is_the_solvers_own_or_zero_when_unkno
 def test_the_readable_backends_status_text_is_osqps_own_else_cvxpys(extra_stats, text):
     prob = SimpleNamespace(status=cp.OPTIMAL_INACCURATE, solver_stats=SimpleNamespace(extra_stats=extra_stats))
     assert _solver_text(prob) == text
+
+
+def random_stage_qp(layout, rng):
+    """A StageQP of ``layout``'s sizes with every number drawn at random (a heading reference far from 0,
+    lateral speeds, an affine term): what a row or a weight does is then visible in every entry."""
+    N, n = layout.horizon, layout.n_obs
+    box = np.where(layout.box_finite, rng.normal(size=4), [-np.inf, np.inf, -np.inf, np.inf])
+    return StageQP(origin=np.zeros(2), z0=rng.normal(size=6), A=rng.normal(size=(N, 6, 6)),
+                   B=rng.normal(size=(N, 6, 2)), c=rng.normal(size=(N, 6)), z_ref=rng.normal(size=(N + 1, 6)),
+                   u_prev=rng.normal(scale=0.1, size=2), box=box, road_normal=rng.normal(size=(N, 2)),
+                   road_upper=rng.normal(size=N), road_lower=rng.normal(size=N), obs_a=rng.normal(size=(n, N)),
+                   obs_b=rng.normal(size=(n, N)), obs_c=rng.normal(size=(n, N)), obs_active=np.ones((n, N), bool),
+                   schedule=rng.normal(size=(N, 4)), trust_states=rng.uniform(0.2, 3.0, size=(N + 1, 3)),
+                   trust_inputs=rng.normal(scale=0.05, size=N))
+
+
+def problem_2_by_hand(layout, qp, z, u, s, t):
+    """Problem 2's rows at the point ``(z, u, s, t)``, written from its equations: for each group, every
+    scalar row's excess over its bound (``lhs - bound``; an equality's residual counts both ways), and
+    the value of (14a)."""
+    L, N = layout, layout.horizon
+    X, Y = z[1:, 0], z[1:, 1]
+    both = lambda value, bound: np.concatenate([np.ravel(value - bound), np.ravel(-value - bound)])  # noqa: E731
+    prediction = np.einsum("ijk,ik->ij", qp.A, z[:-1]) + np.einsum("ijk,ik->ij", qp.B, u) + qp.c
+    motion = z[1:, 2:].copy()
+    if L.heading_relative:
+        motion[:, 2] -= qp.z_ref[1:, 4]  # |psi - psi_ref| <= psi_max
+    box = [(qp.box[0] - X), (X - qp.box[1]), (qp.box[2] - Y), (Y - qp.box[3])]
+    lateral = qp.road_normal[:, 0] * X + qp.road_normal[:, 1] * Y
+    side = qp.obs_a * X + qp.obs_b * Y
+    du = np.diff(np.vstack([qp.u_prev, u]), axis=0)
+    rows = {
+        "dynamics (14b)": both(z[1:] - prediction, 0.0),
+        "initial (14c)": both(z[0] - qp.z0, 0.0),
+        "state bounds (14d)": np.concatenate([np.ravel(L.motion_lower - motion), np.ravel(motion - L.motion_upper)]
+                                             + [r for r, finite in zip(box, L.box_finite, strict=True) if finite]),
+        "road (14d, eq. 6)": np.concatenate([lateral - qp.road_upper, qp.road_lower - lateral]),
+        "obstacle (14d, eq. 8)": (np.concatenate([np.ravel(qp.obs_c - s - side), np.ravel(-s)]) if L.soft
+                                  else np.ravel(qp.obs_c - side)),
+        "inputs (14e)": np.concatenate([np.ravel(L.input_lower - u), np.ravel(u - L.input_upper)]),
+        "input rates (Sec. IV)": both(du, L.input_rate),
+    }
+    objective = np.sum(L.W * (z - qp.z_ref) ** 2) + np.sum(L.Rw * u ** 2)
+    if L.soft:
+        objective += L.slack_l1 * np.sum(s) + L.slack_l2 * np.sum(s ** 2)
+    if L.has_trust_region:
+        t_z = t[:3 * (N - 1)].reshape(N - 1, 3) if L.trust_soft else 0.0  # step i = 1..N-1, then (vx, vy, psi)
+        t_u = t[3 * (N - 1):] if L.trust_soft else 0.0
+        moved = z[1:N, 2:5] - qp.trust_states[1:N]
+        rows["scheduling trust region"] = np.concatenate([both(u[:, 0] - qp.trust_inputs, L.trust_region + t_u),
+                                                          both(moved, L.trust_radius + t_z)])
+        if L.trust_soft:
+            objective += L.trust_weight * np.sum(t)
+    if L.has_slip_limit:
+        inv_v = 1.0 / slip_speeds(qp.trust_states, L.slip_floor)
+        front = u[:, 0] - inv_v[:N] * (z[:N, 3] + L.l_f * z[:N, 5])
+        rear = inv_v[1:] * (L.l_r * z[1:, 5] - z[1:, 3])
+        rows["slip bound"] = np.concatenate([both(front, L.slip_limit), both(rear, L.slip_limit)])
+    return rows, objective
+
+
+READABLE_ROWS = [({}, "lean"), ({}, "literal"), ({"obstacle_constraint": "hard", "heading_bound": "relative"}, "lean"),
+                 ({"trust_region": 0.05}, "lean"), ({"trust_region": 0.05}, "literal"),
+                 ({"trust_region": 0.2, "trust_region_mode": "hard", "heading_bound": "relative"}, "lean"),
+                 ({"trust_region": 0.05, "horizon": 1}, "lean"), ({"trust_region": 0.05, "horizon": 2}, "literal"),
+                 ({"horizon": 1}, "literal"), (SLIP, "lean"), ({**SLIP, "horizon": 2}, "literal")]
+
+
+@pytest.mark.parametrize("changes,formulation", READABLE_ROWS,
+                         ids=[",".join([*(f"{k}={v}" for k, v in c.items()), f]) for c, f in READABLE_ROWS])
+def test_the_readable_problems_rows_and_objective_are_problem_2s_at_any_point(changes, formulation):
+    """Every constraint group of the readable problem, evaluated by CVXPY at a random point with random
+    data, violates its bounds by exactly what Problem 2's equations give, row for row (the multiset of
+    positive excesses, so it does not matter how the rows are vectorised); and (14a) there is the
+    objective, with the lean form's left-out constant added back. A position box with infinite entries
+    has rows only on its finite sides."""
+    rng = np.random.default_rng(7)
+    sc = load_scenario("paper-obstacle")
+    layout = QPLayout.from_problem(sc.control_problem(sc.mpc.with_(**changes)))
+    for box_finite in ((True, True, True, True), (True, False, False, True)):
+        layout = dataclasses.replace(layout, box_finite=box_finite)
+        backend = CvxpyBackend(layout, formulation=formulation)
+        N = layout.horizon
+        for _ in range(3):
+            qp = random_stage_qp(layout, rng)
+            # states and inputs on the scale of their bounds, so that rows both hold and fail
+            scale = np.r_[1.0, 1.0, 0.8 * np.maximum(-layout.motion_lower, layout.motion_upper)]
+            z = rng.normal(size=(N + 1, 6)) * scale
+            u = rng.normal(size=(N, 2)) * 0.8 * np.maximum(-layout.input_lower, layout.input_upper)
+            qp.z_ref = z + rng.normal(size=z.shape) * scale
+            backend.set_parameters(qp)
+            s = rng.normal(scale=0.3, size=(layout.n_obs, N)) if layout.soft else None
+            t = rng.uniform(0.0, 0.05, size=4 * N - 3) if layout.has_trust_region and layout.trust_soft else None
+            backend.z.value, backend.u.value = z.T, u.T
+            if s is not None:
+                backend.s.value = s
+            if t is not None:
+                backend.t.value = t
+            want, objective = problem_2_by_hand(layout, qp, z, u, s, t)
+            assert list(backend.constraint_groups) == list(want)
+            for name, constraints in backend.constraint_groups.items():
+                got = np.concatenate([np.ravel(c.violation()) for c in constraints])
+                excess = want[name][want[name] > 0]
+                assert np.all(got >= 0) and np.count_nonzero(got) == excess.size, name
+                np.testing.assert_allclose(np.sort(got[got > 0]), np.sort(excess), rtol=1e-12, atol=1e-12,
+                                           err_msg=name)
+            constant = qp.objective_constant(layout) if formulation == "lean" else 0.0
+            assert backend.problem.objective.value + constant == pytest.approx(objective, rel=1e-12)

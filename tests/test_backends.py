@@ -1155,7 +1155,9 @@ READABLE_ROWS = [({}, "lean"), ({}, "literal"), ({"obstacle_constraint": "hard",
                  ({"trust_region": 0.05}, "lean"), ({"trust_region": 0.05}, "literal"),
                  ({"trust_region": 0.2, "trust_region_mode": "hard", "heading_bound": "relative"}, "lean"),
                  ({"trust_region": 0.05, "horizon": 1}, "lean"), ({"trust_region": 0.05, "horizon": 2}, "literal"),
-                 ({"horizon": 1}, "literal"), (SLIP, "lean"), ({**SLIP, "horizon": 2}, "literal")]
+                 ({"horizon": 1}, "literal"), ({"horizon": 2}, "lean"), (SLIP, "lean"),
+                 ({**SLIP, "horizon": 2}, "literal"),
+                 ({"trust_region": 0.2, "trust_region_mode": "hard", "horizon": 2}, "lean")]
 
 
 @pytest.mark.parametrize("changes,formulation", READABLE_ROWS,

@@ -1173,7 +1173,9 @@ def test_the_readable_problems_rows_and_objective_are_problem_2s_at_any_point(ch
     layout = QPLayout.from_problem(sc.control_problem(sc.mpc.with_(**changes)))
     for box_finite in ((True, True, True, True), (True, False, False, True)):
         layout = dataclasses.replace(layout, box_finite=box_finite)
-        backend = CvxpyBackend(layout, formulation=formulation)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # e.g. CVXPY's FutureWarning on a reshape that leaves `order` to its default
+            backend = CvxpyBackend(layout, formulation=formulation)
         N = layout.horizon
         for _ in range(3):
             qp = random_stage_qp(layout, rng)

@@ -1047,11 +1047,13 @@ def test_the_readable_backend_keeps_an_inaccurate_plan_and_gives_none_at_the_ite
                          ids=["soft", "soft trust region", "slip bound"])
 def test_the_readable_problem_names_its_variables_and_parameters_as_documented(changes):
     """Printed or looked up, Problem 2 reads in the paper's names: each variable and parameter carries the
-    name and the shape its class documents, and ``params`` is every parameter of the problem, by its name."""
+    name and the shape its class documents, and ``params`` is every parameter of the problem, by its name.
+    The problem is canonicalised when it is built, so that the first step costs what every other does."""
     sc = load_scenario("paper-obstacle")
     mpc = sc.mpc.with_(**changes)
     layout = QPLayout.from_problem(sc.control_problem(mpc))
     backend = CvxpyBackend(layout)
+    assert backend.problem.compilation_time is not None  # canonicalised in the constructor, before any solve
     N, n = mpc.horizon, layout.n_obs
     soft, trust, slip = mpc.obstacle_constraint == "soft", bool(mpc.trust_region), bool(mpc.slip_limit)
     variables = {"z": (6, N + 1), "u": (2, N), **({"s": (n, N)} if soft else {}),

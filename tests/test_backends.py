@@ -1187,6 +1187,10 @@ def test_the_readable_problems_rows_and_objective_are_problem_2s_at_any_point(ch
             u = rng.normal(size=(N, 2)) * 0.8 * np.maximum(-layout.input_lower, layout.input_upper)
             qp.z_ref = z + rng.normal(size=z.shape) * scale
             backend.set_parameters(qp)
+            # set without CVXPY's validation: finite floats of the parameters' shapes, infinite box sides too
+            for name, param in backend.params.items():
+                value = np.asarray(param.value)
+                assert value.dtype == np.float64 and value.shape == param.shape and np.isfinite(value).all(), name
             s = rng.normal(scale=0.3, size=(layout.n_obs, N)) if layout.soft else None
             t = rng.uniform(0.0, 0.05, size=4 * N - 3) if layout.has_trust_region and layout.trust_soft else None
             backend.z.value, backend.u.value = z.T, u.T

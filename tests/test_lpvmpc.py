@@ -403,8 +403,12 @@ def test_bad_options_name_the_field():
     problem = straight_problem()
     with pytest.raises(ValueError, match="solver: must be one of 'osqp', 'clarabel', 'osqp-sparse'"):
         LPVMPC(problem, solver="gurobi")
-    with pytest.raises(ValueError, match="formulation: must be one of"):
+    with pytest.raises(ValueError) as err:
         CvxpyBackend(Algorithm1(problem).layout, formulation="pretty")
+    assert str(err.value) == "formulation: must be one of 'lean', 'literal', got 'pretty'"
+    with pytest.raises(ValueError) as err:
+        CvxpyBackend(Algorithm1(problem).layout, solver="osqp-sparse")  # a backend of its own, not a CVXPY solver
+    assert str(err.value) == "solver: must be one of 'osqp', 'clarabel', got 'osqp-sparse'"
     with pytest.raises(ParameterError, match="obstacle_constraint: must be one of 'soft', 'hard', got 'firm'"):
         MPCParams(obstacle_constraint="firm")
     with pytest.raises(ParameterError, match="activation_band: must be >= 0, got -1"):

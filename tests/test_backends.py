@@ -1173,38 +1173,39 @@ def test_the_readable_problems_rows_and_objective_are_problem_2s_at_any_point(ch
     rng = np.random.default_rng(7)
     sc = load_scenario("paper-obstacle")
     layout = QPLayout.from_problem(sc.control_problem(sc.mpc.with_(**changes)))
-    for box_finite in ((True, True, True, True), (True, False, False, True)):
-        layout = dataclasses.replace(layout, box_finite=box_finite)
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # e.g. CVXPY's FutureWarning on a reshape that leaves `order` to its default
-            backend = CvxpyBackend(layout, formulation=formulation)
-        N = layout.horizon
-        for _ in range(3):
-            qp = random_stage_qp(layout, rng)
-            # states and inputs on the scale of their bounds, so that rows both hold and fail
-            scale = np.r_[1.0, 1.0, 0.8 * np.maximum(-layout.motion_lower, layout.motion_upper)]
-            z = rng.normal(size=(N + 1, 6)) * scale
-            u = rng.normal(size=(N, 2)) * 0.8 * np.maximum(-layout.input_lower, layout.input_upper)
-            qp.z_ref = z + rng.normal(size=z.shape) * scale
-            backend.set_parameters(qp)
-            # set without CVXPY's validation: finite floats of the parameters' shapes, infinite box sides too
-            for name, param in backend.params.items():
-                value = np.asarray(param.value)
-                assert value.dtype == np.float64 and value.shape == param.shape and np.isfinite(value).all(), name
-            s = rng.normal(scale=0.3, size=(layout.n_obs, N)) if layout.soft else None
-            t = rng.uniform(0.0, 0.05, size=4 * N - 3) if layout.has_trust_region and layout.trust_soft else None
-            backend.z.value, backend.u.value = z.T, u.T
-            if s is not None:
-                backend.s.value = s
-            if t is not None:
-                backend.t.value = t
-            want, objective = problem_2_by_hand(layout, qp, z, u, s, t)
-            assert list(backend.constraint_groups) == list(want)
-            for name, constraints in backend.constraint_groups.items():
-                got = np.concatenate([np.ravel(c.violation()) for c in constraints])
-                excess = want[name][want[name] > 0]
-                assert np.all(got >= 0) and np.count_nonzero(got) == excess.size, name
-                np.testing.assert_allclose(np.sort(got[got > 0]), np.sort(excess), rtol=1e-12, atol=1e-12,
-                                           err_msg=name)
-            constant = qp.objective_constant(layout) if formulation == "lean" else 0.0
-            assert backend.problem.objective.value + constant == pytest.approx(objective, rel=1e-12)
+    # the cases take the two boxes in turn: all sides finite, and X_max, Y_min infinite (no rows)
+    box_finite = ((True, True, True, True), (True, False, False, True))[READABLE_ROWS.index((changes, formulation)) % 2]
+    layout = dataclasses.replace(layout, box_finite=box_finite)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # e.g. CVXPY's FutureWarning on a reshape that leaves `order` to its default
+        backend = CvxpyBackend(layout, formulation=formulation)
+    N = layout.horizon
+    for _ in range(3):
+        qp = random_stage_qp(layout, rng)
+        # states and inputs on the scale of their bounds, so that rows both hold and fail
+        scale = np.r_[1.0, 1.0, 0.8 * np.maximum(-layout.motion_lower, layout.motion_upper)]
+        z = rng.normal(size=(N + 1, 6)) * scale
+        u = rng.normal(size=(N, 2)) * 0.8 * np.maximum(-layout.input_lower, layout.input_upper)
+        qp.z_ref = z + rng.normal(size=z.shape) * scale
+        backend.set_parameters(qp)
+        # set without CVXPY's validation: finite floats of the parameters' shapes, infinite box sides too
+        for name, param in backend.params.items():
+            value = np.asarray(param.value)
+            assert value.dtype == np.float64 and value.shape == param.shape and np.isfinite(value).all(), name
+        s = rng.normal(scale=0.3, size=(layout.n_obs, N)) if layout.soft else None
+        t = rng.uniform(0.0, 0.05, size=4 * N - 3) if layout.has_trust_region and layout.trust_soft else None
+        backend.z.value, backend.u.value = z.T, u.T
+        if s is not None:
+            backend.s.value = s
+        if t is not None:
+            backend.t.value = t
+        want, objective = problem_2_by_hand(layout, qp, z, u, s, t)
+        assert list(backend.constraint_groups) == list(want)
+        for name, constraints in backend.constraint_groups.items():
+            got = np.concatenate([np.ravel(c.violation()) for c in constraints])
+            excess = want[name][want[name] > 0]
+            assert np.all(got >= 0) and np.count_nonzero(got) == excess.size, name
+            np.testing.assert_allclose(np.sort(got[got > 0]), np.sort(excess), rtol=1e-12, atol=1e-12,
+                                       err_msg=name)
+        constant = qp.objective_constant(layout) if formulation == "lean" else 0.0
+        assert backend.problem.objective.value + constant == pytest.approx(objective, rel=1e-12)

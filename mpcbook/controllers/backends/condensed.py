@@ -93,6 +93,11 @@ def daqp_status(exitflag: int) -> str:
     return _DAQP_STATUS.get(int(exitflag), "solver_error")
 
 
+def _daqp_text(exitflag: int) -> str:
+    """DAQP's words for an exit flag (``daqp exitflag N`` for one it does not document)."""
+    return _DAQP_TEXT.get(exitflag) or f"daqp exitflag {exitflag}"
+
+
 class CondensedQP:
     """The condensed matrices of Problem 2 for one :class:`~..qp.QPLayout`, as one compiled function.
 
@@ -363,7 +368,7 @@ class CondensedDAQPBackend:
                 if status != "infeasible":
                     self._model = None
                 return QPSolution(status, None, None, {
-                    "solver_status": f"{_DAQP_TEXT.get(flag) or f'daqp exitflag {flag}'} (presolve)",
+                    "solver_status": f"{_daqp_text(flag)} (presolve)",
                     "solver_time_s": time.perf_counter() - t0})
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:  # noqa: BLE001 - a solver failure is a status, not a crash
@@ -371,8 +376,8 @@ class CondensedDAQPBackend:
             return QPSolution("solver_error", None, None, {"solver_status": "exception", "error": str(exc),
                                                            "solver_time_s": time.perf_counter() - t0})
         elapsed = time.perf_counter() - t0
-        status = _DAQP_STATUS.get(exitflag, "solver_error")
-        info_out = {"solver_status": _DAQP_TEXT.get(exitflag) or f"daqp exitflag {exitflag}",
+        status = daqp_status(exitflag)
+        info_out = {"solver_status": _daqp_text(exitflag),
                     "iterations": info["iterations"], "solver_time_s": elapsed}
         if status != "optimal" or not math.isfinite(float(x.sum())):
             if status != "infeasible":

@@ -770,6 +770,11 @@ def unpolished(res):
     res.info.status_polish = -1
 
 
+def solved_inaccurate(res):
+    """An ``edit`` of RecordingOSQP: the result reports OSQP's "solved inaccurate"."""
+    res.info.status_val, res.info.status = osqp.SolverStatus.OSQP_SOLVED_INACCURATE, "solved inaccurate"
+
+
 @pytest.fixture
 def recorded(monkeypatch):
     """Two QPs of paper-obstacle's first samples, and the sparse backend on a recording OSQP; warnings fail."""
@@ -828,13 +833,10 @@ def test_a_cold_restart_that_stalls_too_is_reported_not_raised(recorded):
 def test_an_inaccurate_solve_keeps_its_plan_and_a_solved_one_with_a_non_finite_plan_is_an_error(recorded):
     backend, (qp0, _) = recorded
 
-    def inaccurate(res):
-        res.info.status_val, res.info.status = osqp.SolverStatus.OSQP_SOLVED_INACCURATE, "solved inaccurate"
-
     def non_finite(res):
         res.x[3] = np.nan
 
-    RecordingOSQP.edit = inaccurate
+    RecordingOSQP.edit = solved_inaccurate
     sol = backend.solve(qp0)  # a cold solve: no restart
     assert sol.status == "optimal_inaccurate" and sol.info["solver_status"] == "solved inaccurate"
     assert np.isfinite(sol.states).all() and sol.inputs.shape == (qp0.B.shape[0], 2)
@@ -1022,10 +1024,7 @@ def test_the_readable_backend_keeps_an_inaccurate_plan_and_gives_none_at_the_ite
     want = readable.solve(qp0)
     readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
 
-    def inaccurate(res):
-        res.info.status_val, res.info.status = osqp.SolverStatus.OSQP_SOLVED_INACCURATE, "solved inaccurate"
-
-    RecordingOSQP.edit = inaccurate
+    RecordingOSQP.edit = solved_inaccurate
     sol = readable.solve(qp0)  # a first solve: no restart
     assert sol.status == "optimal_inaccurate" and sol.info["cvxpy_status"] == cp.OPTIMAL_INACCURATE
     assert sol.info["solver_status"] == "solved inaccurate" and sol.info["cold_restart"] is False
@@ -1094,13 +1093,14 @@ def test_the_readable_backends_status_text_is_osqps_own_else_cvxpys(extra_stats,
     assert _solver_text(prob) == text
 
 
-def random_stage_qp(layout, rng):
-    """A StageQP of ``layout``'s sizes with every number drawn at random (a heading reference far from 0,
-    lateral speeds, an affine term): what a row or a weight does is then visible in every entry."""
+def random_stage_qp(layout, rng, z_ref):
+    """A StageQP of ``layout``'s sizes around the reference window ``z_ref`` with every other number drawn at
+    random (an affine term, road and obstacle rows, a box): what a row or a weight does is then visible in
+    every entry."""
     N, n = layout.horizon, layout.n_obs
     box = np.where(layout.box_finite, rng.normal(size=4), [-np.inf, np.inf, -np.inf, np.inf])
     return StageQP(origin=np.zeros(2), z0=rng.normal(size=6), A=rng.normal(size=(N, 6, 6)),
-                   B=rng.normal(size=(N, 6, 2)), c=rng.normal(size=(N, 6)), z_ref=rng.normal(size=(N + 1, 6)),
+                   B=rng.normal(size=(N, 6, 2)), c=rng.normal(size=(N, 6)), z_ref=z_ref,
                    u_prev=rng.normal(scale=0.1, size=2), box=box, road_normal=rng.normal(size=(N, 2)),
                    road_upper=rng.normal(size=N), road_lower=rng.normal(size=N), obs_a=rng.normal(size=(n, N)),
                    obs_b=rng.normal(size=(n, N)), obs_c=rng.normal(size=(n, N)), obs_active=np.ones((n, N), bool),
@@ -1181,12 +1181,12 @@ def test_the_readable_problems_rows_and_objective_are_problem_2s_at_any_point(ch
         backend = CvxpyBackend(layout, formulation=formulation)
     N = layout.horizon
     for _ in range(3):
-        qp = random_stage_qp(layout, rng)
-        # states and inputs on the scale of their bounds, so that rows both hold and fail
+        # states, inputs and the reference (a heading far from 0, lateral speeds) on the scale of their
+        # bounds, so that rows both hold and fail
         scale = np.r_[1.0, 1.0, 0.8 * np.maximum(-layout.motion_lower, layout.motion_upper)]
         z = rng.normal(size=(N + 1, 6)) * scale
         u = rng.normal(size=(N, 2)) * 0.8 * np.maximum(-layout.input_lower, layout.input_upper)
-        qp.z_ref = z + rng.normal(size=z.shape) * scale
+        qp = random_stage_qp(layout, rng, z_ref=z + rng.normal(size=z.shape) * scale)
         backend.set_parameters(qp)
         # set without CVXPY's validation: finite floats of the parameters' shapes, infinite box sides too
         for name, param in backend.params.items():

@@ -603,15 +603,21 @@ def test_closed_loop_of_every_backend_equals_the_readable_one(solver):
 
 
 def test_the_condition_estimate_is_lapacks_one_norm_bound():
+    # The reference is ||H||_1 ||H^-1||_1 with H^-1 = Q diag(1/d) Q' known, not inverted: inverting H (as
+    # np.linalg.cond does) errs by about cond * eps, 5e-6 at cond 3e12. The estimate is a lower bound in
+    # exact arithmetic; computed from H's Cholesky factor it may exceed it by rounding, at most about
+    # n * cond * eps (the factor's backward error, amplified by the condition): 4e-15 at cond 1 with n = 16.
     rng = np.random.default_rng(3)
     for n in (4, 16, 40):
         for scale in (1.0, 1e6, 1e12):
             Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
-            H = Q @ np.diag(np.geomspace(1.0, scale, n)) @ Q.T
+            d = np.geomspace(1.0, scale, n)
+            H = Q @ np.diag(d) @ Q.T
             H = (H + H.T) / 2
-            exact = np.linalg.cond(H, 1)
+            exact = np.abs(H).sum(axis=0).max() * np.abs(Q @ np.diag(1.0 / d) @ Q.T).sum(axis=0).max()
+            rounding = n * exact * np.finfo(float).eps
             estimate = input_block_condition(np.pad(H, (0, 3)), n)  # the slacks' (zero) block is left out
-            assert exact / 10 <= estimate <= exact * (1 + 1e-6), (n, scale, estimate, exact)
+            assert exact / 10 <= estimate <= exact * (1 + rounding), (n, scale, estimate, exact)
     assert input_block_condition(np.zeros((4, 4)), 4) == np.inf  # not positive definite
     assert input_block_condition(np.diag([1.0, -1.0]), 2) == np.inf  # indefinite
     # positive definite, but LAPACK's reciprocal condition number underflows to 0: infinite, not a division by 0

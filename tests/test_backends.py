@@ -727,6 +727,42 @@ def test_a_stalled_warm_start_is_restarted_cold(monkeypatch):
     assert np.abs(again.states - want.states).max() < 1e-6
 
 
+class RefusingOSQP(osqp.OSQP):
+    """OSQP refusing every update of one bound vector without the other, as OSQP does when its stored,
+    rescaled lower bounds exceed the new upper bounds by rounding: the vectors (cost included) stay those of
+    the last solve, the matrices are updated, and no error reaches the caller."""
+
+    refused = 0
+
+    def update(self, **kwargs):
+        if ("l" in kwargs) != ("u" in kwargs):
+            RefusingOSQP.refused += 1
+            kwargs = {k: v for k, v in kwargs.items() if k not in ("q", "l", "u")}
+        return super().update(**kwargs)
+
+
+def test_a_re_solve_at_the_same_state_is_solved_on_its_own_bounds(monkeypatch):
+    """A second QP at the last QP's z_k and c (another schedule within one sample) has the last QP's lower
+    bounds, which hold only the equality rows' data: the readable OSQP problem must not hand OSQP its new
+    upper bounds alone, which OSQP may refuse, but solve it on its own data: Clarabel's plan to 1e-6."""
+    monkeypatch.setattr(osqp, "OSQP", RefusingOSQP)
+    monkeypatch.setattr(RefusingOSQP, "refused", 0)
+    qps = [qp for qp, _ in replayed()[1][30:42]]
+    layout = Algorithm1(load_scenario("paper-obstacle").control_problem()).layout
+    readable, exact = CvxpyBackend(layout), CvxpyBackend(layout, "clarabel")
+    for qp in qps[:-1]:
+        readable.solve(qp)
+    # the next sample's QP moved back to the last one's state: new schedule, reference and bounds
+    again = dataclasses.replace(qps[-1], z0=qps[-2].z0.copy(), c=qps[-2].c.copy())
+    got, want = readable.solve(again), exact.solve(again)
+    assert got.status == want.status == "optimal"
+    assert np.abs(got.states - want.states).max() < 1e-6 and np.abs(got.inputs - want.inputs).max() < 1e-6
+    # OSQP was never handed one bound vector alone, and the last QP's plan is far from this one's (a plan
+    # on the last QP's bounds would fail above)
+    assert RefusingOSQP.refused == 0
+    assert np.abs(exact.solve(qps[-2]).states - want.states).max() > 1e-2
+
+
 def test_each_solvers_statuses_map_onto_the_policys():
     """OSQP's, CVXPY's and DAQP's own codes, by their names: solved, inaccurate, infeasible, anything else."""
     import cvxpy as cp
@@ -783,7 +819,8 @@ def solved_inaccurate(res):
 
 @pytest.fixture
 def recorded(monkeypatch):
-    """Two QPs of paper-obstacle's first samples, and the sparse backend on a recording OSQP; warnings fail."""
+    """Two QPs of paper-obstacle's first samples, and the sparse backend on a recording OSQP; warnings fail.
+    The second sample's car is 0.6 m on and 0.04 m/s faster (a new ``z_k``: not a re-solve of the first)."""
     monkeypatch.setattr(osqp, "OSQP", RecordingOSQP)
     monkeypatch.setattr(RecordingOSQP, "setups", [])
     monkeypatch.setattr(RecordingOSQP, "results", [])
@@ -791,7 +828,7 @@ def recorded(monkeypatch):
     sc = load_scenario("paper-obstacle")
     alg = Algorithm1(sc.control_problem())
     z = sc.initial_state
-    qps = [alg.data(0, z, np.zeros(2)), alg.data(1, z + np.array([0.6, 0.05, 0.0, 0.0, 0.0, 0.0]), np.zeros(2))]
+    qps = [alg.data(0, z, np.zeros(2)), alg.data(1, z + np.array([0.6, 0.05, 0.04, 0.0, 0.0, 0.0]), np.zeros(2))]
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # among them OSQP's for a solve that leaves raise_error to its default
         yield SparseOSQPBackend(alg.layout, 1e-7), qps
@@ -892,8 +929,8 @@ def test_the_readable_backend_restarts_only_a_warm_solve_and_counts_both_solver_
     first = readable.solve(qp0)
     assert len(RecordingOSQP.results) == 1 and first.info["cold_restart"] is False
     assert first.info["solver_time_s"] == RecordingOSQP.results[0].info.run_time
-    readable.solve(qp0)  # a warm solve, polished
-    assert len(RecordingOSQP.results) == 2
+    readable.solve(qp0)  # the same QP again: a re-solve at the same z_k, set up afresh, polished, not re-run
+    assert len(RecordingOSQP.results) == 2 and len(RecordingOSQP.setups) == 2
     RecordingOSQP.edit = unpolished
     sol = readable.solve(qp1)
     warm, cold = RecordingOSQP.results[2:]

@@ -104,6 +104,7 @@ class CvxpyBackend:
         self.name = f"cvxpy-{solver}"
         self._build()
         self._warm = False  # whether OSQP has a previous solve to start from (CVXPY keeps its solver)
+        self._equalities = None  # the last solve's z_k and c, the data of the equality rows (14b, 14c)
         for p in self.problem.parameters():  # DPP canonicalisation does not depend on the values
             p.value = np.zeros(p.shape)
         self.problem.get_problem_data(SOLVERS[solver])
@@ -263,7 +264,20 @@ class CvxpyBackend:
         """Set the parameters and solve Problem 2 with CVXPY (never raises for a solver failure)."""
         self.set_parameters(qp)
         prob, options = self.problem, self.solver_options()
-        cold, stalled_time, warm = False, 0.0, self._warm
+        # On a warm solve CVXPY hands OSQP only the bound vectors that changed. At the last solve's z_k and
+        # c (a re-solve within one sample) the lower bounds, which hold only the equality rows' data, have
+        # not changed, so OSQP gets new upper bounds alone. It checks them against its stored lower bounds,
+        # rescaled at the last matrix update, and may refuse them for a rounding difference on an equality
+        # row; it then keeps the previous bounds and cost vector, and the refusal does not reach CVXPY
+        # (measured: at horizon 24 on paper-obstacle, a plan of the previous QP returned as optimal, 1.4 off
+        # the condensed backend's). Such a re-solve is set up afresh, which costs no more here (2.3 s
+        # against 2.8 s of OSQP over paper-obstacle at three scheduling iterations).
+        equalities = np.concatenate([qp.z0, np.ravel(qp.c)])
+        warm = self._warm and not np.array_equal(equalities, self._equalities)
+        self._equalities = equalities
+        if self.solver == "osqp" and self._warm and not warm:
+            options["warm_start"] = False
+        cold, stalled_time = False, 0.0
         try:
             with warnings.catch_warnings():
                 # "Solution may be inaccurate": recorded as optimal_inaccurate instead

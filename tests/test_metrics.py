@@ -9,7 +9,11 @@ from scipy.integrate import solve_ivp
 
 from mpcbook.constraints import Obstacle
 from mpcbook.metrics import (
+    GRAVITY,
+    PathMetrics,
     dense_path,
+    dense_times,
+    model_validity,
     path_clearance,
     polyline_violation,
     rms_position_error,
@@ -17,6 +21,7 @@ from mpcbook.metrics import (
     solve_time_stats,
     steering_quality,
     summarize,
+    tyre_usage,
 )
 from mpcbook.model import dynamics, plant_substeps
 from mpcbook.params import VehicleParams
@@ -246,6 +251,25 @@ def test_polyline_violation_equals_brute_force_on_wiggly_roads():
         assert polyline_violation(pts, road, wr, wl) == pytest.approx(_brute_polyline(pts, road, wr, wl), abs=1e-12)
 
 
+def test_the_tree_search_finds_each_points_distance_on_zigzag_roads_of_long_and_short_segments():
+    """Roads of 20 to 60 segments, 0.2 m to 50 m long, in random directions, and points up to 15 m off them:
+    each point's distance is the brute-force one. (The side is left out: where two segments meet at the
+    nearest point with the point on opposite sides of them, either side is as near.)"""
+    from mpcbook.metrics import _Polyline
+
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        n = int(rng.integers(20, 60))
+        steps = rng.normal(size=(n, 2)) * rng.choice([0.2, 1.0, 10.0, 50.0], size=(n, 1))
+        road = np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+        pts = road[rng.integers(0, n, 300)] + rng.normal(0.0, 5.0, (300, 2))
+        a, d = road[:-1], np.diff(road, axis=0)
+        rel = pts[:, None, :] - a[None]
+        t = np.clip(np.einsum("mij,ij->mi", rel, d) / np.einsum("ij,ij->i", d, d), 0, 1)
+        brute = np.hypot(*np.moveaxis(rel - t[..., None] * d[None], -1, 0)).min(axis=1)
+        np.testing.assert_allclose(np.abs(_Polyline(road).signed(pts)), brute, rtol=0, atol=1e-9)
+
+
 def test_polyline_violation_when_the_nearest_segment_is_long_and_its_midpoint_far():
     """A 100 m segment beside a run of 1 m segments: the tree's 16 nearest midpoints are all short
     segments, yet the long one is nearer; the exact check must still find it."""
@@ -345,3 +369,225 @@ def test_summary_of_a_run_without_steps():
     assert s["steps"] == 0 and s["min_clearance_m"] == pytest.approx(4.0) and s["collision"] is False
     assert s["solve_time_s"] == {"mean": 0.0, "median": 0.0, "min": 0.0, "max": 0.0}
     assert s["steering"]["steering_rate_sign_changes"] == 0 and "max_road_violation_path_m" not in s
+
+
+# ---------------------------------------------------------------- tyre usage and model validity
+#: A car unlike Table I in every field the tyre figures read
+OTHER_CAR = VehicleParams(C_af=90_000.0, C_ar=120_000.0, l_f=1.3, l_r=1.2, I_z=2100.0, m=1400.0, mu=0.7,
+                          slip_linear=0.06)
+
+
+def _states_with_slips(slips, vx=10.0, car=OTHER_CAR):
+    """One sample per ``(alpha_f, alpha_r)`` with ``delta = 0``: ``vy`` and ``omega`` solved from
+    ``alpha_f = -(vy + l_f omega) / vx`` and ``alpha_r = (l_r omega - vy) / vx``; a last sample appended."""
+    rows = []
+    for af, ar in slips:
+        omega = vx * (ar - af) / (car.l_f + car.l_r)
+        rows.append([0.0, 0.0, vx, car.l_r * omega - vx * ar, 0.0, omega])
+    return np.array([*rows, rows[-1]]), np.zeros((len(slips), 2))
+
+
+def test_tyre_usage_is_eq3s_slip_angles_and_lateral_acceleration_for_another_car():
+    """Worked out by hand per step: ``alpha_f = delta - (vy + l_f omega) / vx``, ``alpha_r = (l_r omega - vy)
+    / vx``, and the body-frame lateral acceleration ``vy_dot + omega vx`` with ``vy_dot`` from eq. (3)."""
+    rng = np.random.default_rng(7)
+    n = 6
+    states = np.column_stack([rng.normal(size=n + 1), rng.normal(size=n + 1), rng.uniform(5.0, 20.0, n + 1),
+                              rng.normal(0.0, 0.5, n + 1), rng.normal(0.0, 0.3, n + 1), rng.normal(0.0, 0.4, n + 1)])
+    inputs = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-3.0, 2.0, n)])
+    use = tyre_usage(states, inputs, OTHER_CAR)
+    assert set(use) == {"slip_front_rad", "slip_rear_rad", "lateral_accel_mps2"}
+    assert all(v.shape == (n,) and v.dtype == np.float64 for v in use.values())
+    p = OTHER_CAR
+    for k, (z, u) in enumerate(zip(states[:-1], inputs, strict=True)):
+        _, _, vx, vy, _, omega = z
+        assert use["slip_front_rad"][k] == pytest.approx(u[0] - (vy + p.l_f * omega) / vx, rel=1e-12)
+        assert use["slip_rear_rad"][k] == pytest.approx((p.l_r * omega - vy) / vx, rel=1e-12)
+        assert use["lateral_accel_mps2"][k] == pytest.approx(dynamics(z, u, p)[3] + omega * vx, rel=1e-12)
+    # Table I's car gives other figures for the same run
+    default = tyre_usage(states, inputs)
+    assert np.abs(default["lateral_accel_mps2"] - use["lateral_accel_mps2"]).min() > 1e-3
+
+
+def test_model_validity_counts_each_limit_on_its_own_with_the_cars_limits():
+    """Each of the three limits makes a step beyond the model on its own; the figures are the run's peaks
+    and the car's limits (``slip_linear``, ``mu g``)."""
+    # within; front slip beyond only; rear slip beyond only; lateral acceleration beyond only (9 m/s^2)
+    slips = [(0.01, 0.005), (0.07, -0.04), (-0.05, 0.07), (0.03, 0.03)]
+    states, inputs = _states_with_slips(slips)
+    ay = [2.0 / OTHER_CAR.m * (OTHER_CAR.C_af * af + OTHER_CAR.C_ar * ar) for af, ar in slips]
+    assert max(abs(a) for a in ay[:3]) < OTHER_CAR.mu * GRAVITY < ay[3]
+    mv = model_validity(states, inputs, OTHER_CAR)
+    assert set(mv) == {"valid", "max_abs_slip_front_rad", "max_abs_slip_rear_rad", "max_lateral_accel_mps2",
+                       "slip_limit_rad", "friction_limit_mps2", "steps_beyond"}
+    assert mv["valid"] is False and mv["steps_beyond"] == 3
+    assert mv["max_abs_slip_front_rad"] == pytest.approx(0.07, rel=1e-12)
+    assert mv["max_abs_slip_rear_rad"] == pytest.approx(0.07, rel=1e-12)
+    assert mv["max_lateral_accel_mps2"] == pytest.approx(9.0, rel=1e-12)
+    assert mv["slip_limit_rad"] == 0.06 and mv["friction_limit_mps2"] == 0.7 * GRAVITY
+    for k in (1, 2, 3):  # each step alone, with the step within before it
+        alone = model_validity(states[[0, k, k]], inputs[[0, k]], OTHER_CAR)
+        assert (alone["valid"], alone["steps_beyond"]) == (False, 1), k
+    within = model_validity(states[[0, 0]], inputs[:1], OTHER_CAR)
+    assert (within["valid"], within["steps_beyond"]) == (True, 0)
+    # the run's own summary reads the run's car
+    s = summarize(states, inputs, states, ["optimal"] * 4, [0.0] * 4, 0.05, [], 3.0, 3.0, params=OTHER_CAR)
+    assert s["model_validity"] == mv
+
+
+def test_a_step_at_a_limit_is_within_the_model():
+    """"Beyond" is strictly beyond: a slip angle equal to ``slip_linear``, or a lateral acceleration equal to
+    ``mu g``, is not counted (each limit set to the step's own figure, to the last bit)."""
+    import dataclasses
+
+    states, inputs = _states_with_slips([(0.05, -0.01), (-0.03, 0.05)])
+    use = tyre_usage(states, inputs, OTHER_CAR)
+    for k, key in ((0, "slip_front_rad"), (1, "slip_rear_rad")):
+        car = dataclasses.replace(OTHER_CAR, slip_linear=abs(float(use[key][k])))
+        one = model_validity(states[[k, k]], inputs[[k]], car)
+        assert (one["valid"], one["steps_beyond"]) == (True, 0), key
+        nudged = dataclasses.replace(car, slip_linear=np.nextafter(car.slip_linear, 0.0))
+        assert model_validity(states[[k, k]], inputs[[k]], nudged)["steps_beyond"] == 1, key
+    # a lateral acceleration that is mu g for some friction coefficient, to the last bit (not every one is)
+    for af in np.linspace(0.015, 0.025, 41):
+        one_states, one_inputs = _states_with_slips([(af, 0.02)])
+        ay = float(tyre_usage(one_states, one_inputs, OTHER_CAR)["lateral_accel_mps2"][0])
+        exact = [mu for mu in (ay / GRAVITY + i * np.spacing(ay / GRAVITY) for i in range(-2, 3)) if mu * GRAVITY == ay]
+        if exact:
+            break
+    assert exact, "no friction coefficient found whose mu g is the step's lateral acceleration"
+    car = dataclasses.replace(OTHER_CAR, mu=float(exact[0]))
+    assert model_validity(one_states, one_inputs, car)["steps_beyond"] == 0
+    nudged = dataclasses.replace(car, mu=float(np.nextafter(car.mu, 0.0)))
+    assert model_validity(one_states, one_inputs, nudged)["steps_beyond"] == 1
+
+
+def test_model_validity_of_a_run_without_steps():
+    z0 = np.array([[1.0, 2.0, 10.0, 0.3, 0.0, 0.5]])
+    assert model_validity(z0, np.zeros((0, 2)), OTHER_CAR) == {
+        "valid": True, "max_abs_slip_front_rad": 0.0, "max_abs_slip_rear_rad": 0.0, "max_lateral_accel_mps2": 0.0,
+        "slip_limit_rad": 0.06, "friction_limit_mps2": 0.7 * GRAVITY, "steps_beyond": 0}
+
+
+# ---------------------------------------------------------------- dense times and segments
+def test_dense_times_follow_the_cars_sub_steps():
+    """At 3 m/s and ts = 0.05 s the plant takes 311 RK4 sub-steps with Table I's car and 228 with the other
+    (:func:`plant_substeps`): 512 and 256 dense points per sample, and the times are ``k ts + j ts / n``."""
+    ts = 0.05
+    states = np.array([[0.0, 0.0, 3.0, 0.0, 0.0, 0.0], [0.15, 0.0, 3.0, 0.0, 0.0, 0.0], [0.3, 0.0, 3.0, 0.0, 0.0, 0.0]])
+    inputs = np.zeros((2, 2))
+    assert (plant_substeps(3.0, ts, VehicleParams()), plant_substeps(3.0, ts, OTHER_CAR)) == (311, 228)
+    for car, n in ((VehicleParams(), 512), (OTHER_CAR, 256)):
+        T = dense_times(states, inputs, ts, car, points=1)
+        expected = np.concatenate([k * ts + ts * np.arange(n) / n for k in range(2)] + [[2 * ts]])
+        np.testing.assert_array_equal(T, expected)
+        assert len(dense_path(states, inputs, ts, car, points=1)) == len(T)
+
+
+def test_path_clearance_leaves_out_the_pairs_that_are_not_segments():
+    """A path given in two pieces: the pair joining them crosses the obstacle, but is no segment of the path."""
+    path = np.array([[0.0, -3.0], [0.0, -2.0], [0.0, 2.0], [0.0, 3.0]])
+    ob = Obstacle(0.0, 0.0, 0.5)
+    assert path_clearance(path, [ob]) == [pytest.approx(-0.5)]
+    assert path_clearance(path, [ob], segments=np.array([True, False, True])) == [pytest.approx(1.5)]
+
+
+def test_path_clearance_of_a_moving_obstacle_is_taken_on_the_relative_path():
+    """An obstacle moving at 1 m/s along X from (5, 1): a car at (5 + t, 0) keeps 1 m from its centre; one
+    standing at (5, 0) meets it at t = 0 only."""
+    ob = Obstacle(5.0, 1.0, 0.4, vx=1.0)
+    t = np.linspace(0.0, 2.0, 5)
+    follow = np.column_stack([5.0 + t, np.zeros_like(t)])
+    assert path_clearance(follow, [ob], t) == [pytest.approx(0.6, abs=1e-12)]
+    stand = np.column_stack([np.full_like(t, 5.0), np.zeros_like(t)])
+    assert path_clearance(stand, [ob], t) == [pytest.approx(0.6, abs=1e-12)]
+    behind = np.column_stack([5.0 - t, np.zeros_like(t)])  # the obstacle moves away: the gap grows from t = 0
+    assert path_clearance(behind, [ob], t) == [pytest.approx(0.6, abs=1e-12)]
+    with pytest.raises(ValueError, match=r"^path_clearance: a moving obstacle needs the time of each path point$"):
+        path_clearance(follow, [ob])
+
+
+def test_the_dense_path_takes_at_most_1024_points_per_sample():
+    """At 1 m/s and ts = 0.2 s the plant takes 3694 sub-steps with Table I's car: the dense path keeps 1024."""
+    ts = 0.2
+    states = np.array([[0.0, 0.0, 1.0, 0.0, 0.0, 0.0], [0.2, 0.0, 1.0, 0.0, 0.0, 0.0], [0.4, 0.0, 1.0, 0.0, 0.0, 0.0]])
+    assert plant_substeps(1.0, ts, VehicleParams()) > 2048
+    T = dense_times(states, np.zeros((2, 2)), ts)
+    assert len(T) == 2 * 1024 + 1 and T[1] == ts / 1024
+
+
+ROAD_X = np.column_stack([np.linspace(-5.0, 5.0, 11), np.zeros(11)])  # straight along X, 1 m segments
+
+
+@pytest.mark.parametrize("heading", [0.6, math.pi + 0.6], ids=["out to the left", "out to the right, backwards"])
+def test_the_path_figures_find_a_band_left_between_two_samples_inside_it(heading):
+    """Both samples of the first interval are inside the band (0.9 m each side), its dense path is not: it
+    starts 0.8 m from the road heading out, at 4 m/s, and reaches 0.91 m. The summary's figure, which skips
+    the intervals that provably stay inside, is the brute-force figure of the whole dense path, and the last
+    sample (outside, 1.5 m) counts too."""
+    side = math.copysign(1.0, math.sin(heading))
+    states = np.array([[0.0, 0.8 * side, 4.0, 0.0, heading, 0.0], [0.2, 0.0, 4.0, 0.0, 0.0, 0.0],
+                       [0.4, 0.0, 4.0, 0.0, 0.0, 0.0], [0.6, 1.5 * side, 4.0, 0.0, 0.0, 0.0]])
+    inputs = np.zeros((3, 2))
+    dense = dense_path(states, inputs, 0.05)
+    first = dense[: len(dense_times(states[:2], inputs[:1], 0.05)) - 1]  # the first interval's dense points
+    assert np.abs(states[:2, 1]).max() < 0.9 < np.abs(first[:, 1]).max() < 0.92
+    s = summarize(states, inputs, states, ["optimal"] * 3, [0.0] * 3, 0.05, [], 0.9, 0.9, road_xy=ROAD_X)
+    assert s["max_road_violation_path_m"] == polyline_violation(dense[:, :2], ROAD_X, 0.9, 0.9)
+    assert s["max_road_violation_path_m"] == pytest.approx(0.6, abs=1e-12)  # the last sample
+    # without the last sample: the first interval's excursion, 0.01 m or so
+    s3 = summarize(states[:3], inputs[:2], states, ["optimal"] * 2, [0.0] * 2, 0.05, [], 0.9, 0.9, road_xy=ROAD_X)
+    assert s3["max_road_violation_path_m"] == polyline_violation(dense_path(states[:3], inputs[:2], 0.05)[:, :2],
+                                                                 ROAD_X, 0.9, 0.9)
+    assert 0.0 < s3["max_road_violation_path_m"] < 0.02
+
+
+def test_an_interval_is_searched_by_its_reach_from_its_own_start():
+    """A car 5 cm from the origin driving straight across a road 0.75 m below it, at 4 m/s: its first
+    interval reaches 0.2 m from its start (0.15 m from the origin), out of the 0.85 m band, while both
+    samples are inside; the interval must be searched."""
+    road = np.column_stack([np.linspace(-5.0, 5.0, 11), np.full(11, -0.75)])
+    states = np.array([[0.0, -0.05, 4.0, 0.0, math.pi / 2, 0.0], [0.0, 0.0, 4.0, 0.0, math.pi / 2, 0.0]])
+    inputs = np.zeros((1, 2))
+    dense = dense_path(states, inputs, 0.05)
+    s = summarize(states, inputs, states, ["optimal"], [0.0], 0.05, [], 0.85, 0.85, road_xy=road)
+    assert s["max_road_violation_path_m"] == polyline_violation(dense[:, :2], road, 0.85, 0.85)
+    assert s["max_road_violation_path_m"] == pytest.approx(0.05, abs=1e-3)
+
+
+def test_path_metrics_fed_in_batches_are_the_figures_of_the_whole_dense_path():
+    """A moving obstacle, a road, four samples fed one, then two, then one at a time: the clearance and the
+    road figure are those of :func:`path_clearance` and :func:`polyline_violation` on the whole dense path
+    (at ts = 0.01 s and 10 m/s the plant takes 21 sub-steps: the default 32 points per sample set the path)."""
+    ts = 0.01
+    states = np.array([[0.0, 0.0, 10.0, 0.2, 0.0, 0.1], [0.1, 0.02, 10.0, 0.3, 0.01, 0.2],
+                       [0.2, 0.05, 9.5, 0.1, 0.03, -0.1], [0.3, 0.08, 9.0, 0.0, 0.02, 0.0],
+                       [0.39, 0.0, 9.0, 0.0, 0.0, 0.0]])  # back on the line: the highest point is a dense one
+    inputs = np.array([[0.05, 0.0], [0.02, -1.0], [-0.03, -1.0], [0.0, 0.0]])
+    assert plant_substeps(10.0, ts, VehicleParams()) < 32
+    # obstacles moving across the path at 20 m/s in eight directions, and one standing beside it, nearest
+    # to a point between the last two samples
+    movers = [Obstacle(0.2 + 0.4 * math.cos(a), 0.05 + 0.4 * math.sin(a), 0.1, vx=-20.0 * math.cos(a),
+                       vy=-20.0 * math.sin(a)) for a in np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False)]
+    obstacles = [*movers, Obstacle(0.35, 0.4, 0.2)]
+    pm = PathMetrics(ts, obstacles, ROAD_X, 0.05, 0.05)
+    for k in (1, 3, 4):
+        pm.extend(states[: k + 1], inputs[:k])
+    dense, times = dense_path(states, inputs, ts), dense_times(states, inputs, ts)
+    assert pm.samples == 4
+    assert pm.clearances(states) == path_clearance(dense[:, :2], obstacles, times)
+    assert pm.road_violation_path(states) == polyline_violation(dense[:, :2], ROAD_X, 0.05, 0.05) > 0.0
+    # the default band is the road's line itself, 0 m wide, on either side (the run mirrored: to the right)
+    mirror, flip = np.array([1.0, -1.0, 1.0, -1.0, -1.0, -1.0]), np.array([-1.0, 1.0])
+    for S, U in ((states, inputs), (states * mirror, inputs * flip)):
+        line = PathMetrics(ts, [], ROAD_X)
+        line.extend(S, U)
+        assert line.road_violation_path(S) == polyline_violation(dense_path(S, U, ts)[:, :2], ROAD_X, 0.0, 0.0) > 0
+
+
+def test_a_run_without_steps_takes_a_moving_obstacles_clearance_at_t_0():
+    """No interval yet: the clearance is the start position's, against the obstacle's centre at t = 0."""
+    z0 = np.array([[0.0, 0.0, 10.0, 0.0, 0.0, 0.0]])
+    ob = Obstacle(3.0, 4.0, 1.0, vx=-1.0)
+    s = summarize(z0, np.zeros((0, 2)), z0, [], [], 0.05, [ob], 3.0, 3.0)
+    assert s["min_clearance_m"] == pytest.approx(4.0, abs=1e-12)

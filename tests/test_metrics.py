@@ -1,6 +1,7 @@
 """Figures of merit (mpcbook.metrics), each checked against a value worked out by hand or
 computed independently (brute force, scipy's ODE solver), on small hand-made data."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ from mpcbook.constraints import Obstacle
 from mpcbook.metrics import (
     GRAVITY,
     PathMetrics,
+    _Polyline,
     dense_path,
     dense_times,
     model_validity,
@@ -222,15 +224,20 @@ def test_dense_path_at_low_speed_is_accurate():
 
 
 # ---------------------------------------------------------------- polyline violation
-def _brute_polyline(P, R, wr, wl):
-    """Every point against every segment: the signed distance to the nearest, then the worst excess."""
+def _brute_signed(P, R):
+    """Every point against every segment: the signed distance (positive to the left) to the nearest."""
     a, d = R[:-1], np.diff(R, axis=0)
     rel = P[:, None, :] - a[None]
     t = np.clip(np.einsum("mij,ij->mi", rel, d) / np.einsum("ij,ij->i", d, d), 0, 1)
     gap = rel - t[..., None] * d[None]
     dist = np.hypot(gap[..., 0], gap[..., 1])
     j, r = dist.argmin(1), np.arange(len(P))
-    signed = np.sign(d[j, 0] * rel[r, j, 1] - d[j, 1] * rel[r, j, 0]) * dist[r, j]
+    return np.sign(d[j, 0] * rel[r, j, 1] - d[j, 1] * rel[r, j, 0]) * dist[r, j]
+
+
+def _brute_polyline(P, R, wr, wl):
+    """The worst excess of the brute-force signed distances over the band ``[-wr, wl]``."""
+    signed = _brute_signed(P, R)
     return max(0.0, (signed - wl).max(), (-wr - signed).max())
 
 
@@ -255,19 +262,14 @@ def test_the_tree_search_finds_each_points_distance_on_zigzag_roads_of_long_and_
     """Roads of 20 to 60 segments, 0.2 m to 50 m long, in random directions, and points up to 15 m off them:
     each point's distance is the brute-force one. (The side is left out: where two segments meet at the
     nearest point with the point on opposite sides of them, either side is as near.)"""
-    from mpcbook.metrics import _Polyline
-
     rng = np.random.default_rng(1)
     for _ in range(10):
         n = int(rng.integers(20, 60))
         steps = rng.normal(size=(n, 2)) * rng.choice([0.2, 1.0, 10.0, 50.0], size=(n, 1))
         road = np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
         pts = road[rng.integers(0, n, 300)] + rng.normal(0.0, 5.0, (300, 2))
-        a, d = road[:-1], np.diff(road, axis=0)
-        rel = pts[:, None, :] - a[None]
-        t = np.clip(np.einsum("mij,ij->mi", rel, d) / np.einsum("ij,ij->i", d, d), 0, 1)
-        brute = np.hypot(*np.moveaxis(rel - t[..., None] * d[None], -1, 0)).min(axis=1)
-        np.testing.assert_allclose(np.abs(_Polyline(road).signed(pts)), brute, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.abs(_Polyline(road).signed(pts)), np.abs(_brute_signed(pts, road)),
+                                   rtol=0, atol=1e-9)
 
 
 def test_polyline_violation_when_the_nearest_segment_is_long_and_its_midpoint_far():
@@ -438,8 +440,6 @@ def test_model_validity_counts_each_limit_on_its_own_with_the_cars_limits():
 def test_a_step_at_a_limit_is_within_the_model():
     """"Beyond" is strictly beyond: a slip angle equal to ``slip_linear``, or a lateral acceleration equal to
     ``mu g``, is not counted (each limit set to the step's own figure, to the last bit)."""
-    import dataclasses
-
     states, inputs = _states_with_slips([(0.05, -0.01), (-0.03, 0.05)])
     use = tyre_usage(states, inputs, OTHER_CAR)
     for k, key in ((0, "slip_front_rad"), (1, "slip_rear_rad")):

@@ -273,9 +273,10 @@ class CvxpyBackend:
         # the condensed backend's). Such a re-solve is set up afresh, which costs no more here (2.3 s
         # against 2.8 s of OSQP over paper-obstacle at three scheduling iterations).
         equalities = np.concatenate([qp.z0, np.ravel(qp.c)])
-        warm = self._warm and not np.array_equal(equalities, self._equalities)
+        resolve = self._warm and np.array_equal(equalities, self._equalities)
+        warm = self._warm and not resolve
         self._equalities = equalities
-        if self.solver == "osqp" and self._warm and not warm:
+        if self.solver == "osqp" and resolve:
             options["warm_start"] = False
         cold, stalled_time = False, 0.0
         try:

@@ -1252,3 +1252,53 @@ def test_the_readable_problems_rows_and_objective_are_problem_2s_at_any_point(ch
                                        err_msg=name)
         constant = qp.objective_constant(layout) if formulation == "lean" else 0.0
         assert backend.problem.objective.value + constant == pytest.approx(objective, rel=1e-12)
+
+
+#: The option sets of READABLE_ROWS (the condensed QP has one formulation).
+CONDENSED_ROWS = list({tuple(sorted(c.items())): c for c, _ in READABLE_ROWS}.values())
+
+
+@pytest.mark.parametrize("changes", CONDENSED_ROWS, ids=[",".join(f"{k}={v}" for k, v in c.items()) or "paper"
+                                                         for c in CONDENSED_ROWS])
+def test_the_condensed_rows_and_objective_are_problem_2s_at_any_point(changes):
+    """The condensed QP ``min 1/2 x'Hx + f'x + constant`` over ``x = (u, s, t)``, ``lower <= (x, G x) <= upper``
+    (simple bounds first), taken at random inputs, slacks and data: each of its rows violates its bound by
+    exactly what Problem 2's equations give at the states those inputs roll out (``problem_2_by_hand``; the
+    prediction and initial rows then hold), row for row, the trust region's ``t >= 0`` added; and the value is
+    (14a)'s. Every group is covered, the input rates and the slip bound's front and rear rows among them."""
+    rng = np.random.default_rng(11)
+    sc = load_scenario("paper-obstacle")
+    layout = QPLayout.from_problem(sc.control_problem(sc.mpc.with_(**changes)))
+    layout = dataclasses.replace(layout, box_finite=((True, True, True, True), (True, False, False, True))[
+        CONDENSED_ROWS.index(changes) % 2])
+    cqp = CondensedQP(layout)
+    N, n_s, n_t = layout.horizon, cqp.n_s, cqp.n_t
+    assert cqp.nu == 2 * N and n_s == (layout.n_obs * N if layout.soft else 0)
+    scale = np.r_[1.0, 1.0, 0.8 * np.maximum(-layout.motion_lower, layout.motion_upper)]
+    for _ in range(3):
+        u = rng.normal(size=(N, 2)) * 0.8 * np.maximum(-layout.input_lower, layout.input_upper)
+        qp = random_stage_qp(layout, rng, z_ref=rng.normal(size=(N + 1, 6)) * scale)
+        # a prediction on the states' scale: A_i near the identity, so that no row is lost to rounding
+        qp = dataclasses.replace(qp, A=np.eye(6) + 0.1 * rng.normal(size=(N, 6, 6)), B=0.3 * qp.B, c=0.3 * qp.c,
+                                 z0=qp.z0 * scale)
+        z = [qp.z0]
+        for i in range(N):
+            z.append(qp.A[i] @ z[i] + qp.B[i] @ u[i] + qp.c[i])
+        z = np.array(z)
+        s = rng.normal(scale=0.3, size=(layout.n_obs, N)) if layout.soft else None
+        t = rng.uniform(-0.02, 0.05, size=n_t) if n_t else None
+        x = np.concatenate([u.ravel(), s.ravel() if n_s else [], t if n_t else []])
+        H, f, G, lower, upper, constant = cqp.fill(qp)
+        n = x.size
+        assert H.shape == (n, n) and G.shape == (lower.size - n, n) and upper.size == lower.size
+        gx = np.concatenate([x, G @ x])
+        got = np.concatenate([lower - gx, gx - upper])
+        want, objective = problem_2_by_hand(layout, qp, z, u, s, t)
+        for name in ("dynamics (14b)", "initial (14c)"):
+            assert np.abs(want.pop(name)).max() < 1e-12, name  # the states are the prediction's
+        want = np.concatenate([*want.values(), -t if n_t else []])
+        excess = want[want > 0]
+        assert np.count_nonzero(got > 0) == excess.size
+        np.testing.assert_allclose(np.sort(got[got > 0]), np.sort(excess), rtol=1e-12, atol=1e-12)
+        assert 0.5 * x @ H @ x + f @ x + constant == pytest.approx(objective, rel=1e-12)
+        np.testing.assert_allclose(cqp.states(u.ravel()), z, rtol=1e-13, atol=1e-12)

@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -20,7 +21,7 @@ from mpcbook.controllers.nmpc import (
 )
 from mpcbook.lpv import continuous_matrices
 from mpcbook.metrics import dense_path, path_clearance
-from mpcbook.model import dynamics, euler_step, plant_step
+from mpcbook.model import dynamics, euler_step, plant_step, rk4_step, slip_angles
 from mpcbook.params import MPCParams, VehicleParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import load_scenario
@@ -525,3 +526,126 @@ def test_solve_once_leaves_the_warm_start_memory_alone():
         "plan_age", "sides", "active_obstacles"}
     assert step.info["return_status"] == "Solve_Succeeded" and step.info["plan_age"] == 0
     assert step.info["max_violation"] <= 1e-6 and 0 < step.info["solver_time_s"]
+
+
+# ---------------------------------------------------------------- Problem 1 at any point
+def _problem_1_by_hand(problem, substeps, Z, U, z_k, z_ref, u_prev, G, h, centres, radii):
+    """Problem 1's rows at the point ``(Z, U)`` (6 x N+1, 2 x N) and data, written from its equations, in the
+    NLP's order (group by group, step after step, column-major within a step): each row's violation
+    ``max(lower - row, row - upper)`` (an equality's is ``|residual|``), and the value of (11a).
+    ``centres[j, i]`` is obstacle ``j``'s centre at step ``i``, ``radii[j]`` its radius plus margin."""
+    mpc, veh = problem.mpc, problem.vehicle
+    N, ts = Z.shape[1] - 1, mpc.ts
+
+    def both(value, lo, hi):
+        return np.maximum(lo - value, value - hi)
+
+    def predict(z, u):  # (11b): forward Euler, or RK4 sub-steps under the held input
+        if mpc.discretization == "euler":
+            return z + ts * dynamics(z, u, veh)
+        for _ in range(substeps):
+            z = rk4_step(z, u, ts / substeps, veh)
+        return z
+
+    rows = {"initial": np.abs(Z[:, 0] - z_k),
+            "dynamics": np.abs(np.concatenate([Z[:, i + 1] - predict(Z[:, i], U[:, i]) for i in range(N)]))}
+    X_lo, X_hi, Y_lo, Y_hi = problem.position_bounds
+    lo = np.array([X_lo, Y_lo, mpc.vx_min, -mpc.vy_max, -mpc.psi_max, -mpc.omega_max])
+    hi = np.array([X_hi, Y_hi, mpc.vx_max, mpc.vy_max, mpc.psi_max, mpc.omega_max])
+    box = []
+    for i in range(1, N + 1):
+        state = Z[:, i].copy()
+        if mpc.heading_bound == "relative":
+            state[4] -= z_ref[4, i]  # |psi - psi_ref| <= psi_max
+        box.append(both(state, lo, hi))
+    rows["state_box"] = np.concatenate(box)
+    rows["road"] = np.concatenate([G[:, 2 * i - 2:2 * i] @ Z[:2, i] - h[:, i - 1] for i in range(1, N + 1)])  # (6)
+    if len(problem.obstacles):
+        def deviation(z, u):  # ts^2/2 (Euler) or ts^2/8 (RK4) times the planar acceleration, 5 m/s^2 floor
+            f = dynamics(z, u, veh)
+            acc = np.hypot(f[2] - z[5] * z[3], f[3] + z[5] * z[2])  # d/dt of the world-frame velocity
+            return (0.5 if mpc.discretization == "euler" else 0.125) * ts**2 * math.sqrt(acc**2 + 25.0)
+
+        obs = []
+        for i in range(1, N + 1):
+            for j, ob in enumerate(problem.obstacles):
+                r, d2 = radii[j], np.sum((Z[:2, i] - centres[j, i]) ** 2)
+                moved = ts * np.array([ob.vx, ob.vy])  # the obstacle's own step: chords of the relative path
+
+                def chord(a, b):
+                    return np.sum((Z[:2, b] - Z[:2, a] - moved) ** 2) / 4  # noqa: B023
+
+                if not mpc.sampling_margin:
+                    obs.append(r**2 - d2)  # eq. (7)
+                    continue
+                obs.append(chord(i - 1, i) + (r + deviation(Z[:, i - 1], U[:, i - 1])) ** 2 - d2)
+                obs.append(chord(i, i + 1) + (r + deviation(Z[:, i], U[:, i])) ** 2 - d2 if i < N else r**2 - d2)
+        rows["obstacles"] = np.array(obs)
+    if mpc.slip_limit > 0:
+        front = [slip_angles(Z[:, i], U[:, i], veh)[0] for i in range(N)]
+        rear = [slip_angles(Z[:, i + 1], U[:, i], veh)[1] for i in range(N)]
+        rows["slip_front"] = np.abs(front) - mpc.slip_limit
+        rows["slip_rear"] = np.abs(rear) - mpc.slip_limit
+    rows["input_box"] = np.concatenate([both(U[:, i], mpc.input_lower, mpc.input_upper) for i in range(N)])
+    dU = np.diff(np.column_stack([u_prev, U]), axis=1)
+    rows["input_rate"] = np.concatenate([np.abs(dU[:, i]) - mpc.input_rate for i in range(N)])
+    E = Z - z_ref
+    cost = sum(E[:, i] @ np.diag(mpc.Q) @ E[:, i] + U[:, i] @ np.diag(mpc.R) @ U[:, i] for i in range(N))
+    return rows, cost + E[:, N] @ np.diag(mpc.P) @ E[:, N]
+
+
+NLP_CASES = {
+    "paper": {},
+    "zoh": {"discretization": "zoh"},
+    "zoh, relative heading, no margin, slip bound": {"discretization": "zoh", "heading_bound": "relative",
+                                                     "sampling_margin": False, "slip_limit": 0.3},
+    "euler, slip bound, short": {"slip_limit": 0.3, "horizon": 2},
+    "one step": {"horizon": 1},
+}
+
+
+@pytest.mark.parametrize("moving", [False, True], ids=["static", "a mover and a static disc"])
+@pytest.mark.parametrize("case", list(NLP_CASES))
+def test_problem_1s_rows_and_objective_at_any_point(case, moving):
+    """The NLP IPOPT is handed, evaluated by CasADi at a random point with random data (any parameter
+    value: states, reference, road rows, centres, radii), is Problem 1: every row of every constraint
+    group violates its bounds by exactly what eqs. (11b)-(11e), (6), (7) and the sampling margin's
+    chord rows give, in the order of the group's rows, and its objective is (11a). A finite position box
+    and Q, R, P unlike the paper's (every weight different) make a row or a weight taken from the wrong
+    entry visible."""
+    rng = np.random.default_rng(23)
+    mpc = MPCParams(**{"horizon": 5, **NLP_CASES[case]})
+    mpc = dataclasses.replace(mpc, Q=rng.uniform(0.5, 3.0, 6), P=rng.uniform(0.5, 3.0, 6), R=rng.uniform(0.5, 3.0, 2))
+    obstacles = (Obstacle(30.0, 1.0, 1.0), *((Obstacle(20.0, -1.0, 0.8, vx=4.0, vy=-1.5),) if moving else ()))
+    base = _straight(obstacles=obstacles)
+    problem = dataclasses.replace(base, mpc=mpc, position_bounds=(-5.0, 80.0, -6.0, 7.0))
+    c = NMPC(problem)
+    N, M = mpc.horizon, len(obstacles)
+    nlp = ca.Function("nlp", [c.opti.x, c.opti.p], [c.opti.f, c.opti.g, c.opti.lbg, c.opti.ubg])
+    names = [name for name, *_ in c._groups]
+    signs = {name: set() for name in names}
+    for _ in range(3):
+        # a point around the road, on the scale of Table II's bounds, so that rows both hold and fail
+        Z = np.vstack([rng.uniform(-10, 90, N + 1), rng.uniform(-8, 9, N + 1), rng.uniform(1.0, 25.0, N + 1),
+                       rng.normal(scale=1.2, size=(3, N + 1))])
+        U = np.vstack([rng.normal(scale=0.25, size=N), rng.normal(scale=2.0, size=N)])
+        z_k, z_ref, u_prev = Z[:, 0] + rng.normal(size=6), Z + rng.normal(size=Z.shape), rng.normal(size=2)
+        G, h = rng.normal(size=(2, 2 * N)), rng.normal(scale=3.0, size=(2, N))
+        centres = Z[:2].T + rng.normal(scale=2.5, size=(M, N + 1, 2))  # the discs near the plan: rows hold and fail
+        radii = rng.uniform(0.5, 3.0, M)
+        # the parameters in the order they are declared, each column-major (CasADi's opti.p)
+        obs_c = centres.transpose(2, 1, 0).reshape(2, -1)  # column i M + j: obstacle j at step i
+        p = np.concatenate([v.ravel(order="F") for v in (z_k, z_ref, u_prev, G, h, obs_c, radii)])
+        x = np.concatenate([Z.ravel(order="F"), U.ravel(order="F")])
+        f, g, lbg, ubg = (np.asarray(v).ravel() for v in nlp(x, p))
+        want, cost = _problem_1_by_hand(problem, c.substeps, Z, U, z_k, z_ref, u_prev, G, h, centres, radii)
+        assert names == list(want)
+        got = np.maximum(lbg - g, g - ubg)
+        for name, start, size, _ in c._groups:
+            assert size == want[name].size, name
+            np.testing.assert_allclose(got[start:start + size], want[name], rtol=1e-12, atol=1e-12, err_msg=name)
+            signs[name] |= set(np.sign(want[name]).tolist())
+        assert float(f[0]) == pytest.approx(cost, rel=1e-12)
+    # the draws make every inequality row group both hold and fail somewhere
+    for name in names:
+        assert signs[name] >= ({1.0} if name in ("initial", "dynamics") else {-1.0, 1.0}), (name, signs[name])

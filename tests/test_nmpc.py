@@ -649,3 +649,106 @@ def test_problem_1s_rows_and_objective_at_any_point(case, moving):
     # the draws make every inequality row group both hold and fail somewhere
     for name in names:
         assert signs[name] >= ({1.0} if name in ("initial", "dynamics") else {-1.0, 1.0}), (name, signs[name])
+
+
+# ---------------------------------------------------------------- a step's plan after each verdict
+class ScriptedSolve:
+    """Stands in for ``NMPC._solve``: hands back the scripted verdicts in turn, with the plan ``(Z, U)`` for an
+    accepted one, and records the initial guesses it was given."""
+
+    def __init__(self, controller, verdicts):
+        self.c, self.verdicts, self.guesses = controller, list(verdicts), []
+
+    def __call__(self, solve, params, x0, lam0, info):
+        self.guesses.append(x0)
+        status, plan = self.verdicts.pop(0)
+        info["return_status"] = status
+        if plan is None:
+            return status, None, None
+        Z, U = plan
+        return status, np.concatenate([Z.ravel(order="F"), U.ravel(order="F")]), np.zeros(self.c.ng)
+
+
+def _random_plan(rng, N, mpc):
+    Z = rng.normal(size=(6, N + 1))
+    U = np.vstack([rng.uniform(-mpc.delta_max, mpc.delta_max, N), rng.uniform(mpc.a_min, mpc.a_max, N)])
+    return Z, U
+
+
+def test_each_verdict_gives_the_documented_input_and_plan():
+    """An accepted plan (``optimal`` or ``optimal_inaccurate``) is applied and kept; after ``a`` failed steps
+    the input is the kept plan's input ``a`` and the plan is the kept one shifted by ``a`` (its last column
+    repeated); after ``N`` failures the status is ``fallback``: steer to 0 and brake (``a_min``), the plan the
+    measured state held. Every input is admissible around ``u_prev``; integer data give float plans."""
+    problem = _straight(horizon=5, n=60)
+    mpc, N = problem.mpc, 5
+    c = NMPC(problem)
+    rng = np.random.default_rng(2)
+    Z, U = _random_plan(rng, N, mpc)
+    Z2, U2 = _random_plan(rng, N, mpc)
+    c._solve = ScriptedSolve(c, [("optimal_inaccurate", (Z, U))] + [("infeasible", None)] * (N + 1)
+                             + [("optimal", (Z2, U2))])
+    z, u_prev = np.array([0, 0, 12, 0, 0, 0]), np.array([0, 0])  # integers, as a file may give them
+    for k in range(N + 3):
+        step = c.step(k, z, u_prev)
+        age = step.info["plan_age"]
+        if k == 0 or k == N + 2:
+            Zk, Uk = (Z, U) if k == 0 else (Z2, U2)
+            assert (step.status, age) == (("optimal_inaccurate", 0) if k == 0 else ("optimal", 0))
+            want_u, want_Z, want_U = Uk[:, 0], Zk, Uk
+        elif k < N:
+            assert (step.status, age) == ("infeasible", k)
+            want_u = U[:, k]
+            want_Z = np.column_stack([Z[:, k:]] + [Z[:, -1]] * k)
+            want_U = np.column_stack([U[:, k:]] + [U[:, -1]] * k)
+        else:
+            assert (step.status, age) == ("fallback", k)
+            want_u = np.array([0.0, mpc.a_min])
+            want_Z, want_U = np.column_stack([z] * (N + 1)), np.column_stack([want_u] * N)
+        assert "blocked" not in step.info
+        np.testing.assert_array_equal(step.u, admissible_input(want_u, u_prev, mpc))
+        assert step.predicted_states.dtype == step.predicted_inputs.dtype == np.float64
+        np.testing.assert_array_equal(step.predicted_states, want_Z.T)
+        np.testing.assert_array_equal(step.predicted_inputs, want_U.T)
+        u_prev = step.u
+
+
+def test_a_failed_step_with_a_blocking_disc_in_the_horizon_brakes_with_the_kept_steering():
+    """A disc wider than the road (no gap on either side): a failed step while it is within the horizon's reach
+    brakes (``a_min``) and keeps the steering of the kept plan at its age (the last one past the horizon, 0 with
+    no plan), the plan the measured state held; the status stays the solver's and ``info["blocked"]`` says so.
+    The same disc out of reach changes nothing: the kept plan, shifted, as without it."""
+    N = 5
+    near = _straight(width_right=1.0, width_left=1.0, obstacles=[Obstacle(6.0, 0.0, 3.0)], horizon=N, n=60)
+    far = dataclasses.replace(near, obstacles=(Obstacle(30.0, 0.0, 3.0),))
+    mpc = near.mpc
+    rng = np.random.default_rng(4)
+    Z, U = _random_plan(rng, N, mpc)
+    z = np.array([0.0, 0.0, 12.0, 0.0, 0.0, 0.0])
+    c = NMPC(near)
+    assert c.blocking.tolist() == [True]
+    c._solve = ScriptedSolve(c, [("infeasible", None), ("optimal", (Z, U))] + [("solver_error", None)] * (N + 2))
+    u_prev = np.zeros(2)
+    for k in range(N + 4):
+        step = c.step(k, z, u_prev)
+        assert step.info["active_obstacles"] == [0]
+        if k == 1:
+            assert step.status == "optimal" and "blocked" not in step.info
+            np.testing.assert_array_equal(step.predicted_inputs, U.T)
+        else:
+            age = step.info["plan_age"]
+            assert step.status == ("infeasible" if k == 0 else "solver_error") and step.info["blocked"] is True
+            assert age == (1 if k == 0 else k - 1)
+            want_u = np.array([0.0 if k == 0 else U[0, min(age, N - 1)], mpc.a_min])
+            np.testing.assert_array_equal(step.u, admissible_input(want_u, u_prev, mpc))
+            np.testing.assert_array_equal(step.predicted_states, np.tile(z, (N + 1, 1)))
+            np.testing.assert_array_equal(step.predicted_inputs, np.tile(want_u, (N, 1)))
+        u_prev = step.u
+    c = NMPC(far)
+    assert c.blocking.tolist() == [True]
+    c._solve = ScriptedSolve(c, [("optimal", (Z, U)), ("infeasible", None)])
+    first = c.step(0, z, np.zeros(2))
+    step = c.step(1, z, first.u)
+    assert step.info["active_obstacles"] == [] and "blocked" not in step.info
+    np.testing.assert_array_equal(step.u, admissible_input(U[:, 1], first.u, mpc))
+    np.testing.assert_array_equal(step.predicted_inputs[:-1], U.T[1:])

@@ -268,7 +268,7 @@ def obstacle_parameters(problem: ControlProblem, radii: np.ndarray, z: np.ndarra
     centres = np.array([ob.centers_over_horizon(k, N, ts) for ob in problem.obstacles]).reshape(M, N + 1, 2)
     speed = max(abs(z[2]), float(np.max(np.hypot(window[:, 2], window[:, 3]))))
     reach = (N + 1) * ts * speed + problem.width_left + problem.width_right
-    nearest = np.min(np.hypot(centres[:, :, 0] - z[0], centres[:, :, 1] - z[1]), axis=1) if M else np.zeros(0)
+    nearest = np.min(np.hypot(centres[:, :, 0] - z[0], centres[:, :, 1] - z[1]), axis=1)  # (M,), empty for M = 0
     active = nearest - radii <= reach
     return centres, np.where(active, radii, 0.0), active
 
@@ -530,7 +530,7 @@ class NMPC:
             u = Up[:, 0]
         else:
             self._plan_age += 1
-            if np.any(active & self.blocking[: len(active)]) if self.n_obs else False:
+            if np.any(active & self.blocking):  # (empty without obstacles)
                 # a blocked road in the horizon: no plan can pass, so brake as hard as the limits
                 # allow and keep the steering of the last plan (it held the road); the status stays
                 # IPOPT's verdict (infeasible / solver_error)

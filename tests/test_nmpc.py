@@ -425,15 +425,21 @@ def test_chord_deviation_is_ts_squared_over_2_or_8_times_the_planar_acceleration
 
 
 def test_road_parameters_are_eq_6_for_the_predicted_steps():
-    problem = _straight(width_right=1.5, width_left=2.5, n=30)
-    window = problem.window(3)
-    G, h = road_parameters(problem, window)
-    N = problem.mpc.horizon
-    assert G.shape == (2, 2 * N) and h.shape == (2, N)
-    for i in range(1, N + 1):  # i = 0 is the measured state: no row for it
-        Gi, hi = road_halfspaces(window[i, 0], window[i, 1], window[i, 4], 1.5, 2.5)
-        np.testing.assert_array_equal(G[:, 2 * i - 2:2 * i], Gi)
-        np.testing.assert_array_equal(h[:, i - 1], hi)
+    straight = _straight(width_right=1.5, width_left=2.5, n=30)
+    s = np.arange(30) * 0.6
+    bend = dataclasses.replace(straight, reference=kinematic_reference(20 * np.sin(s / 20), 20 * (1 - np.cos(s / 20)),
+                                                                       0.05))  # a 20 m radius
+    for problem in (straight, bend):
+        window = problem.window(3)
+        G, h = road_parameters(problem, window)
+        N = problem.mpc.horizon
+        assert G.shape == (2, 2 * N) and h.shape == (2, N)
+        for i in range(1, N + 1):  # i = 0 is the measured state: no row for it
+            Gi, hi = road_halfspaces(window[i, 0], window[i, 1], window[i, 4], 1.5, 2.5)
+            np.testing.assert_array_equal(G[:, 2 * i - 2:2 * i], Gi)
+            np.testing.assert_array_equal(h[:, i - 1], hi)
+    # on the bend every step has its own rows, the heading (not the yaw rate) turning them
+    assert np.ptp(h, axis=1).min() > 0.1 and np.ptp(window[1:, 4]) > 0.1 and np.ptp(window[1:, 5]) < 1e-9
 
 
 def test_obstacle_activity_follows_the_horizons_reach():
@@ -457,6 +463,37 @@ def test_obstacle_activity_follows_the_horizons_reach():
     fast = window.copy()
     fast[:, 2] = 20.0
     assert obstacle_parameters(problem, radii, z, fast)[2].tolist() == [True, False]
+    # the reference's speed is its planar speed, lateral part included: 12 and 5 m/s make 13
+    gap = (problem.mpc.horizon + 1) * 0.05 * 12.5 + 5.0  # between the reaches at 12 and 13 m/s
+    z = np.array([20.0 - 1.0 - gap, 0.0, 2.0, 0.0, 0.0, 0.0])
+    sideways = window.copy()
+    sideways[:, 2], sideways[:, 3] = 12.0, 5.0
+    assert obstacle_parameters(problem, radii, z, sideways)[2].tolist() == [True, False]
+    # the car's own speed is its vx; a lateral speed does not stretch the reach
+    slow = window.copy()
+    slow[:, 2] = 1.0
+    z = np.array([20.0 - 1.0 - (problem.mpc.horizon + 1) * 0.05 * 3.0 - 5.0, 0.0, 2.0, 5.0, 0.0, 0.0])
+    assert obstacle_parameters(problem, radii, z, slow)[2].tolist() == [False, False]
+    z[2] = 4.0
+    assert obstacle_parameters(problem, radii, z, slow)[2].tolist() == [True, False]
+
+
+def test_a_disc_exactly_at_the_reach_is_within_it_and_the_default_sample_is_the_first():
+    """Numbers exact in binary: ts = 1/16 s, N = 7, 12 m/s and roads of 1 and 4 m reach (N + 1) ts v + R_1 + R_2
+    = 11 m; a disc of radius 1 whose centre is 12 m ahead is at the reach, so it is active, and one ulp farther
+    it is not. Without ``k`` the centres are those of sample 0."""
+    mover = Obstacle(12.0, 0.0, 1.0, vx=-8.0)
+    problem = _straight(width_right=1.0, width_left=4.0, obstacles=[mover], ts=0.0625, horizon=7)
+    window = problem.window(0).copy()
+    window[:, 2], window[:, 3] = 12.0, 0.0
+    z = np.array([0.0, 0.0, 12.0, 0.0, 0.0, 0.0])
+    at = dataclasses.replace(problem, obstacles=(Obstacle(12.0, 0.0, 1.0),))
+    assert obstacle_parameters(at, np.array([1.0]), z, window)[2].tolist() == [True]
+    past = dataclasses.replace(problem, obstacles=(Obstacle(np.nextafter(12.0, 13.0), 0.0, 1.0),))
+    assert obstacle_parameters(past, np.array([1.0]), z, window)[2].tolist() == [False]
+    C, _, _ = obstacle_parameters(problem, np.array([1.0]), z, window)
+    np.testing.assert_array_equal(C[0], mover.centers_over_horizon(0, 7, 0.0625))
+    assert C[0, 0].tolist() == [12.0, 0.0] and C[0, 7].tolist() == [12.0 - 7 * 0.5, 0.0]
 
 
 def test_push_to_free_side_moves_only_wrong_points_to_the_middle_of_the_gap():
@@ -612,14 +649,16 @@ def test_problem_1s_rows_and_objective_at_any_point(case, moving):
     group violates its bounds by exactly what eqs. (11b)-(11e), (6), (7) and the sampling margin's
     chord rows give, in the order of the group's rows, and its objective is (11a). A finite position box
     and Q, R, P unlike the paper's (every weight different) make a row or a weight taken from the wrong
-    entry visible."""
+    entry visible; so does a car other than Table I's."""
     rng = np.random.default_rng(23)
     mpc = MPCParams(**{"horizon": 5, **NLP_CASES[case]})
     mpc = dataclasses.replace(mpc, Q=rng.uniform(0.5, 3.0, 6), P=rng.uniform(0.5, 3.0, 6), R=rng.uniform(0.5, 3.0, 2))
     obstacles = (Obstacle(30.0, 1.0, 1.0), *((Obstacle(20.0, -1.0, 0.8, vx=4.0, vy=-1.5),) if moving else ()))
     base = _straight(obstacles=obstacles)
-    problem = dataclasses.replace(base, mpc=mpc, position_bounds=(-5.0, 80.0, -6.0, 7.0))
+    car = VehicleParams(C_af=120_000.0, C_ar=210_000.0, l_f=1.3, l_r=1.2, I_z=2500.0, m=1500.0)  # not Table I's
+    problem = dataclasses.replace(base, mpc=mpc, vehicle=car, position_bounds=(-5.0, 80.0, -6.0, 7.0))
     c = NMPC(problem)
+    assert c.substeps == (1 if mpc.discretization == "euler" else prediction_substeps(mpc.vx_min, mpc.ts, car))
     N, M = mpc.horizon, len(obstacles)
     nlp = ca.Function("nlp", [c.opti.x, c.opti.p], [c.opti.f, c.opti.g, c.opti.lbg, c.opti.ubg])
     names = [name for name, *_ in c._groups]

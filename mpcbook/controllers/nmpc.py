@@ -639,9 +639,8 @@ class NMPC:
             Zp, Up = self._plan
             Ug = np.hstack([Up[:, shift:], np.repeat(Up[:, -1:], min(shift, self.N), axis=1)])[:, :self.N]
             Zg = Zp[:, shift:]
-            while Zg.shape[1] < self.N + 1:
-                last_u = Ug[:, min(Zg.shape[1] - 1, self.N - 1)]
-                Zg = np.hstack([Zg, np.asarray(self.model_step(Zg[:, -1], last_u)).reshape(6, 1)])
+            while Zg.shape[1] < self.N + 1:  # the plan's end propagated, its last input held
+                Zg = np.hstack([Zg, np.asarray(self.model_step(Zg[:, -1], Up[:, -1])).reshape(6, 1)])
             lam = self._shift_duals(self._duals, shift)
             kind = "shifted"
         Zg[:, 0] = z

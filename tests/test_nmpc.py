@@ -696,10 +696,12 @@ class ScriptedSolve:
     accepted one, and records the initial guesses it was given."""
 
     def __init__(self, controller, verdicts):
-        self.c, self.verdicts, self.guesses = controller, list(verdicts), []
+        self.c, self.verdicts, self.guesses, self.solvers, self.params = controller, list(verdicts), [], [], []
 
     def __call__(self, solve, params, x0, lam0, info):
         self.guesses.append(x0)
+        self.solvers.append("cold" if solve is self.c._solve_cold else "warm" if solve is self.c._solve_warm else solve)
+        self.params.append(params)
         status, plan = self.verdicts.pop(0)
         info["return_status"] = status
         if plan is None:
@@ -791,3 +793,63 @@ def test_a_failed_step_with_a_blocking_disc_in_the_horizon_brakes_with_the_kept_
     assert step.info["active_obstacles"] == [] and "blocked" not in step.info
     np.testing.assert_array_equal(step.u, admissible_input(U[:, 1], first.u, mpc))
     np.testing.assert_array_equal(step.predicted_inputs[:-1], U.T[1:])
+
+
+def test_the_initial_guess_is_the_kept_plan_shifted_its_end_propagated_and_pushed_to_the_free_side():
+    """With a kept plan of age ``a`` the guess is the plan shifted by ``a + 1`` samples, the measured state first
+    and the end propagated by the prediction model under the plan's last input, the inputs' last one repeated;
+    solved warm (IPOPT's warm-start options). No plan, or one with nothing left (``a + 1 >= N``): the
+    reference and zero inputs, cold. A guess with points beside the disc on the wrong side is pushed to the
+    free side around the obstacle's predicted centres and solved cold ("pushed"; a cold guess stays "cold")."""
+    N = 5
+    mover = Obstacle(3.0, 0.0, 0.5, vx=-6.0)  # on the reference, coming: 0.3 m closer every sample
+    problem = _straight(width_right=1.0, width_left=4.0, obstacles=[mover], horizon=N, n=60)
+    c = NMPC(problem)
+    mpc = problem.mpc
+    z = np.array([0.0, 0.0, 12.0, 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(6)
+    far = [np.vstack([100.0 + rng.normal(size=(2, N + 1)), rng.normal(size=(4, N + 1))]), _random_plan(rng, N, mpc)[1]]
+    c._solve = script = ScriptedSolve(c, [("optimal", tuple(far))] + [("infeasible", None)] * (N - 1)
+                                      + [("optimal", tuple(far))])
+    kinds = []
+    for k in range(N + 1):
+        step = c.step(k, z, np.zeros(2))
+        assert step.status == ("optimal" if k in (0, N) else "infeasible")
+        kinds.append(c.last_guess["kind"])
+        Zg, Ug = c._unpack(c.last_guess["x0"])
+        np.testing.assert_array_equal(script.guesses[-1], c.last_guess["x0"])
+        np.testing.assert_array_equal(Zg[:, 0], z)
+        window = problem.window(k)
+        centres = mover.centers_over_horizon(k, N, mpc.ts)[None]
+        if kinds[-1] == "cold":
+            want = window.T.copy()
+            want[:, 0] = z
+            pushed = push_to_free_side(want, window, problem, c.radii, c.sides, np.array([True]), centres)
+            if k == 0:  # the reference runs through the disc, which meets it 2 m ahead
+                assert pushed
+                static = window.T.copy()
+                static[:, 0] = z
+                push_to_free_side(static, window, problem, c.radii, c.sides, np.array([True]))
+                assert np.abs(static - want).max() > 0.1  # around the centre at t = 0 the guess would differ
+            np.testing.assert_array_equal(Zg, want)
+            np.testing.assert_array_equal(Ug, np.zeros((2, N)))
+        else:
+            shift = k  # the plan of sample 0, kept through k - 1 failures
+            Z, U = far
+            want_U = np.column_stack([U[:, shift:]] + [U[:, -1]] * shift)
+            want_Z = Z[:, shift:]
+            for _ in range(shift):
+                want_Z = np.column_stack([want_Z, c.model_step(want_Z[:, -1], U[:, -1]).full().ravel()])
+            want_Z[:, 0] = z
+            np.testing.assert_array_equal(Zg, want_Z)  # 100 m past the disc: nothing to push
+            np.testing.assert_array_equal(Ug, want_U)
+    # k = 0: no plan; then the plan of age 0..3 (shifts 1..4 < N); at age 4 nothing is left: cold again
+    assert kinds == ["cold"] + ["shifted"] * (N - 1) + ["cold"]
+    assert script.solvers == ["cold" if kind == "cold" else "warm" for kind in kinds]
+    # a shifted guess through the disc: pushed, solved cold
+    c = NMPC(problem)
+    through = (problem.window(0).T.copy(), np.zeros((2, N)))  # the plan of sample 0 runs through the disc
+    c._solve = script = ScriptedSolve(c, [("optimal", through), ("optimal", through)])
+    c.step(0, z, np.zeros(2))
+    c.step(1, z, np.zeros(2))
+    assert c.last_guess["kind"] == "pushed" and script.solvers == ["cold", "cold"]

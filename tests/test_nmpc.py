@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import time
 
 import casadi as ca
 import numpy as np
@@ -853,3 +854,138 @@ def test_the_initial_guess_is_the_kept_plan_shifted_its_end_propagated_and_pushe
     c.step(0, z, np.zeros(2))
     c.step(1, z, np.zeros(2))
     assert c.last_guess["kind"] == "pushed" and script.solvers == ["cold", "cold"]
+
+
+class FakeIpopt:
+    """Stands in for the CasADi function of the NLP: hands back the given ``x, lam_g, f, g, lbg, ubg`` (as CasADi
+    does, ``DM``) and statistics, or raises."""
+
+    def __init__(self, out=None, stats=None, error=None):
+        self.out, self._stats, self.error = out, stats or {}, error
+
+    def __call__(self, *args):
+        if self.error:
+            raise self.error
+        return [ca.DM(v) for v in self.out]
+
+    def stats(self):
+        return self._stats
+
+
+def test_a_solve_reports_ipopts_figures_and_the_tight_rows_of_each_group():
+    """``info`` after a solve: IPOPT's status and iteration count ("unknown" and -1 when it gives none), the
+    objective, the largest violation of the returned point, the solver time, and per inequality group the rows
+    within 1e-6 of a bound (the equality groups left out); a limit-stopped point within 1e-4 of feasible is
+    accepted; an exception is a ``solver_error`` with its text, and no point."""
+    problem = _straight(obstacles=[Obstacle(30.0, 1.0, 1.0)], horizon=4, slip_limit=0.2)
+    c = NMPC(problem)
+    rng = np.random.default_rng(8)
+    ng, nx = c.ng, c.nx
+    lbg, ubg = -1.0 - rng.uniform(size=ng), 1.0 + rng.uniform(size=ng)
+    g = rng.uniform(-0.9, 0.9, ng)  # strictly inside
+    tight = np.zeros(ng, bool)
+    for _, start, size, _ in c._groups:
+        for j, offset in enumerate((0.0, 5e-7, 2e-6, 1e-3)[: size]):
+            at_lower = j % 2 == 0
+            g[start + j] = lbg[start + j] + offset if at_lower else ubg[start + j] - offset
+            tight[start + j] = offset <= 1e-6
+    # a distance of exactly 1e-6 from a bound of 0 counts as tight, on either side
+    name, start, size, _ = c._groups[-1]
+    lbg[start + size - 1], g[start + size - 1] = 0.0, 1e-6
+    ubg[start + size - 2], g[start + size - 2] = 0.0, -1e-6
+    tight[start + size - 2:start + size] = True
+    g[c._groups[2][1] + 5] = ubg[c._groups[2][1] + 5] + 3e-5  # one row violated by 3e-5
+    x, lam, f = rng.normal(size=nx), rng.normal(size=ng), 12.5
+    fake = FakeIpopt([x, lam, [f], g, lbg, ubg], {"return_status": "Maximum_Iterations_Exceeded", "iter_count": 17})
+    info = {}
+    t0 = time.perf_counter()
+    status, x_out, lam_out = c._solve(fake, [], np.zeros(nx), np.zeros(ng), info)
+    wall = time.perf_counter() - t0
+    assert status == "optimal_inaccurate"
+    np.testing.assert_array_equal(x_out, x)
+    np.testing.assert_array_equal(lam_out, lam)
+    assert (info["return_status"], info["iterations"], info["objective"]) == ("Maximum_Iterations_Exceeded", 17, f)
+    assert info["max_violation"] == pytest.approx(3e-5, rel=1e-9)
+    assert 0.0 <= info["solver_time_s"] <= wall
+    want = {name: int(tight[start:start + size].sum()) for name, start, size, rows in c._groups
+            if name not in ("initial", "dynamics")}
+    assert info["active_constraints"] == want and set(want) == {
+        "state_box", "road", "obstacles", "slip_front", "slip_rear", "input_box", "input_rate"}
+    assert min(want.values()) >= 1 and max(want.values()) >= 3
+    # past 1e-4 a limit-stopped point is not a solution; statistics without a status or a count
+    g[c._groups[2][1] + 5] += 2e-4
+    info = {}
+    status, _, _ = c._solve(FakeIpopt([x, lam, [f], g, lbg, ubg], {}), [], np.zeros(nx), np.zeros(ng), info)
+    assert status == "solver_error" and (info["return_status"], info["iterations"]) == ("unknown", -1)
+    # a multiplier that is not finite
+    lam[3] = np.inf
+    status, _, _ = c._solve(FakeIpopt([x, lam, [f], g, lbg, ubg], {"return_status": "Solve_Succeeded"}), [],
+                            np.zeros(nx), np.zeros(ng), {})
+    assert status == "solver_error"
+    info = {}
+    status, x_out, lam_out = c._solve(FakeIpopt(error=RuntimeError("Error in Function::call")), [], np.zeros(nx),
+                                      np.zeros(ng), info)
+    assert (status, x_out, lam_out) == ("solver_error", None, None)
+    assert info == {"return_status": "exception", "error": "Error in Function::call"}
+
+
+def test_the_multipliers_of_each_group_are_shifted_by_whole_steps():
+    """Step ``i`` of each per-step group's shifted multipliers is step ``min(i + s, N - 1)`` of the old ones,
+    for every shift ``s`` (past the horizon the last step everywhere); the initial condition's are kept."""
+    problem = _straight(obstacles=[Obstacle(30.0, 1.0, 1.0), Obstacle(50.0, -0.5, 0.5)], horizon=4, slip_limit=0.2)
+    c = NMPC(problem)
+    N = c.N
+    lam = np.random.default_rng(9).normal(size=c.ng)
+    for s in range(N + 3):
+        out = c._shift_duals(lam, s)
+        for name, start, size, rows in c._groups:
+            old, new = lam[start:start + size], out[start:start + size]
+            if not rows:
+                np.testing.assert_array_equal(new, old, err_msg=name)
+                continue
+            assert size == rows * N, name
+            for i in range(N):
+                j = min(i + s, N - 1)
+                np.testing.assert_array_equal(new[i * rows:(i + 1) * rows], old[j * rows:(j + 1) * rows], err_msg=name)
+
+
+def test_solve_once_hands_ipopt_the_given_guess_and_returns_its_iterate():
+    """``solve_once`` solves cold from the guess it is given (the reference and zero inputs by default), the
+    measured state first; its plan is IPOPT's point (the guess itself when the solve raised); the obstacle data
+    are those of sample ``k``."""
+    N = 4
+    mover = Obstacle(12.0, 0.5, 1.0, vx=-5.0)  # within reach at k = 7
+    problem = _straight(obstacles=[mover], horizon=N, n=60)
+    c = NMPC(problem)
+    rng = np.random.default_rng(10)
+    z, u_prev, k = np.array([3.0, 0.2, 12.0, 0.1, 0.0, 0.0]), np.array([0.01, 0.5]), 7
+    states, inputs = rng.normal(size=(N + 1, 6)), rng.normal(scale=0.1, size=(N, 2))
+    Z, U = _random_plan(rng, N, problem.mpc)
+    c._solve = script = ScriptedSolve(c, [("optimal", (Z, U)), ("solver_error", None), ("optimal", (Z, U))])
+    once = c.solve_once(k, z, u_prev, states_guess=states, inputs_guess=inputs)
+    Zg, Ug = c._unpack(script.guesses[0])
+    want = states.copy()
+    want[0] = z
+    np.testing.assert_array_equal(Zg.T, want)
+    np.testing.assert_array_equal(Ug.T, inputs)
+    assert once.status == "optimal" and script.solvers == ["cold"]
+    np.testing.assert_array_equal(once.predicted_states, Z.T)
+    np.testing.assert_array_equal(once.predicted_inputs, U.T)
+    np.testing.assert_array_equal(once.u, admissible_input(U[:, 0], u_prev, problem.mpc))
+    assert once.info == {"warm_start": "given", "active_obstacles": [0], "sides": list(c.sides),
+                         "return_status": "optimal"}
+    centres = script.params[0][5].reshape(2, N + 1).T  # one obstacle: column i is its centre at step i
+    np.testing.assert_array_equal(centres, mover.centers_over_horizon(k, N, problem.mpc.ts))
+    # the solve raised: the plan is the guess
+    failed = c.solve_once(k, z, u_prev, states_guess=states, inputs_guess=inputs)
+    assert failed.status == "solver_error"
+    np.testing.assert_array_equal(failed.predicted_states, want)
+    np.testing.assert_array_equal(failed.predicted_inputs, inputs)
+    # the default guess: the reference window and zero inputs
+    c.solve_once(k, z, u_prev)
+    Zg, Ug = c._unpack(script.guesses[2])
+    window = problem.window(k).T.copy()
+    window[:, 0] = z
+    np.testing.assert_array_equal(Zg, window)
+    np.testing.assert_array_equal(Ug, np.zeros((2, N)))
+    assert c._plan is None and c.last_guess == {}

@@ -989,3 +989,83 @@ def test_solve_once_hands_ipopt_the_given_guess_and_returns_its_iterate():
     np.testing.assert_array_equal(Zg, window)
     np.testing.assert_array_equal(Ug, np.zeros((2, N)))
     assert c._plan is None and c.last_guess == {}
+
+
+def _pushed_by_hand(Zg, window, problem, radii, sides, active, centres):
+    """The free-side push as its documentation states it, point after point (each step from the point before,
+    as moved): a guessed position of step ``i >= 1`` within ``R = sqrt(r^2 + (L/2)^2)`` of the centre along the
+    road (``L`` the step relative to the obstacle) and not ``sqrt(R^2 - along^2)`` on the free side goes along
+    the road normal to the middle between that depth and the free side's road edge (to the depth when the edge
+    is nearer). Returns the moved guess and, per obstacle and point, what happened."""
+    Zg, what = Zg.copy(), []
+    for j in np.flatnonzero(active):
+        ob, side = problem.obstacles[j], sides[j]
+        for i in range(1, Zg.shape[1]):
+            psi = window[i, 4]
+            tangent, normal = np.array([np.cos(psi), np.sin(psi)]), side * np.array([-np.sin(psi), np.cos(psi)])
+            relative = Zg[:2, i] - Zg[:2, i - 1] - problem.mpc.ts * np.array([ob.vx, ob.vy])
+            R = np.sqrt(radii[j] ** 2 + np.sum(relative**2) / 4)
+            d = Zg[:2, i] - centres[j, i]
+            along, lateral = tangent @ d, normal @ d
+            if abs(along) >= R:
+                what.append((j, "ahead or behind"))
+                continue
+            depth = np.sqrt(R**2 - along**2)
+            if lateral >= depth:
+                what.append((j, "free side"))
+                continue
+            width = problem.width_left if side > 0 else problem.width_right
+            edge = width - normal @ (centres[j, i] - window[i, :2])  # the road edge, from the centre along n
+            Zg[:2, i] += (((depth + edge) / 2 if edge > depth else depth) - lateral) * normal
+            what.append((j, "to the middle" if edge > depth else "to the disc's edge"))
+    return Zg, what
+
+
+def test_the_free_side_push_on_a_bend_around_moving_discs_on_either_side():
+    """On a bend (the heading turning the road frame), around two discs, the left one moving, each on its own
+    free side, guesses scattered about the reference: the push moves exactly the points the rule names, as the
+    rule says (to 1e-12 m), and says whether it moved any. Every case of the rule occurs."""
+    s = np.arange(80) * 0.6
+    ref = kinematic_reference(30 * np.sin(s / 30), 30 * (1 - np.cos(s / 30)), 0.05)  # a 30 m radius, to the left
+    left, right = ref[30, :2] + 1.4 * np.array([-np.sin(ref[30, 4]), np.cos(ref[30, 4])]), ref[44, :2]
+    obstacles = (Obstacle(*left, 0.7, vx=-1.0, vy=0.3), Obstacle(*right, 3.4))  # the second fills its free side
+    problem = ControlProblem(reference=ref, width_right=1.5, width_left=3.5, obstacles=obstacles,
+                             mpc=MPCParams(horizon=12))
+    N, ts = 12, problem.mpc.ts
+    sides, radii, active = (-1, 1), np.array([0.7, 3.4]) + 0.2, np.array([True, True])
+    rng = np.random.default_rng(12)
+    seen = set()
+    for _ in range(60):
+        k = rng.integers(18, 40)
+        window = problem.window(k)
+        centres = np.array([ob.centers_over_horizon(k, N, ts) for ob in obstacles])
+        Zg = window.T.copy()
+        Zg[:2] += rng.normal(scale=0.8, size=(2, N + 1))
+        want, what = _pushed_by_hand(Zg, window, problem, radii, sides, active, centres)
+        got = Zg.copy()
+        moved = push_to_free_side(got, window, problem, radii, sides, active, centres)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(got[:, 0], Zg[:, 0])  # the measured state is never moved
+        assert moved is any(w.startswith("to the") for _, w in what)
+        seen |= set(what)
+    assert {w for _, w in seen} == {"ahead or behind", "free side", "to the middle", "to the disc's edge"}
+    assert {(0, "to the middle"), (1, "to the disc's edge")} <= seen  # the moving disc's points among them
+    # an inactive disc moves nothing, and no move is reported as False
+    Zg = problem.window(30).T.copy()
+    assert push_to_free_side(Zg.copy(), problem.window(30), problem, radii, sides, np.array([False, False]),
+                             centres) is False
+
+
+def test_a_guess_exactly_on_the_enlarged_disc_is_not_moved():
+    """Numbers exact in binary on a road along X: a point whose step is zero (``R = r``) exactly ``r`` beside the
+    centre on the free side, or exactly ``r`` ahead of it, is on the disc's edge, not inside it."""
+    ob = Obstacle(10.0, 0.0, 1.5)
+    problem = _straight(width_right=1.0, width_left=4.0, obstacles=[ob], n=40, horizon=3)
+    window = problem.window(14).copy()
+    window[:, 4] = 0.0
+    for point in ([10.0, 1.5], [11.5, -0.5]):  # beside, on the free (left) side; ahead, on the wrong side
+        Zg = window.T.copy()
+        Zg[:2, 0] = Zg[:2, 1] = point  # a zero step into the point
+        before = Zg.copy()
+        assert push_to_free_side(Zg, window, problem, np.array([1.5]), (1,), np.array([True])) is True  # steps 2, 3
+        np.testing.assert_array_equal(Zg[:, :2], before[:, :2])

@@ -1069,3 +1069,21 @@ def test_a_guess_exactly_on_the_enlarged_disc_is_not_moved():
         before = Zg.copy()
         assert push_to_free_side(Zg, window, problem, np.array([1.5]), (1,), np.array([True])) is True  # steps 2, 3
         np.testing.assert_array_equal(Zg[:, :2], before[:, :2])
+
+
+@pytest.mark.parametrize("car", [VehicleParams(), VehicleParams(C_af=260_000.0, C_ar=300_000.0, m=1300.0, I_z=1800.0)],
+                         ids=["Table I", "a stiffer, lighter car"])
+def test_the_rk4_sub_steps_follow_the_cars_own_lateral_eigenvalues(car):
+    """The sub-step count is the least ``n`` with ``ts / n |lambda| <= 2`` for the eigenvalues of eq. (3)'s
+    lateral dynamics at ``vx_min`` (two tyres per axle, linear in the slip): the 2 x 2 matrix of ``(vy, omega)``
+    written out here; the lateral speed and the heading of the scheduling do not change it."""
+    for vx, ts in ((1.0, 0.05), (2.5, 0.05), (1.0, 0.1), (6.0, 0.02)):
+        Cf, Cr, lf, lr, m, Iz = car.C_af, car.C_ar, car.l_f, car.l_r, car.m, car.I_z
+        lateral = np.array([[-2 * (Cf + Cr) / (m * vx), -vx - 2 * (Cf * lf - Cr * lr) / (m * vx)],
+                            [-2 * (Cf * lf - Cr * lr) / (Iz * vx), -2 * (Cf * lf**2 + Cr * lr**2) / (Iz * vx)]])
+        lam = np.abs(np.linalg.eigvals(lateral)).max()
+        n = prediction_substeps(vx, ts, car)
+        assert ts / n * lam <= 2.0 < (ts / (n - 1) * lam if n > 1 else np.inf), (vx, ts, n)
+    # the stiffer car needs more sub-steps than Table I's at 1 m/s
+    assert prediction_substeps(1.0, 0.05, VehicleParams(C_af=260_000.0, C_ar=300_000.0, m=1300.0, I_z=1800.0)) > \
+        prediction_substeps(1.0, 0.05) == 12

@@ -211,6 +211,10 @@ def test_ipopt_status_mapping():
     assert ipopt_status("Solved_To_Acceptable_Level", 0.0) == "optimal_inaccurate"
     assert ipopt_status("Maximum_Iterations_Exceeded", 1e-7) == "optimal_inaccurate"
     assert ipopt_status("Maximum_Iterations_Exceeded", 1e-2) == "solver_error"
+    # up to 1e-4 inclusive, for every limit IPOPT may stop at
+    for limit in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"):
+        assert ipopt_status(limit, 1e-4) == "optimal_inaccurate"
+        assert ipopt_status(limit, np.nextafter(1e-4, 1.0)) == "solver_error"
     assert ipopt_status("Infeasible_Problem_Detected", 1.0) == "infeasible"
     assert ipopt_status("Restoration_Failed", 0.0) == "solver_error"
     assert ipopt_status("Invalid_Number_Detected", 0.0) == "solver_error"

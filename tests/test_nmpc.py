@@ -725,7 +725,8 @@ def test_each_verdict_gives_the_documented_input_and_plan():
     """An accepted plan (``optimal`` or ``optimal_inaccurate``) is applied and kept; after ``a`` failed steps
     the input is the kept plan's input ``a`` and the plan is the kept one shifted by ``a`` (its last column
     repeated); after ``N`` failures the status is ``fallback``: steer to 0 and brake (``a_min``), the plan the
-    measured state held. Every input is admissible around ``u_prev``; integer data give float plans."""
+    measured state held. Every input is admissible around ``u_prev``; integer data, a column or a row, give the
+    same float plans."""
     problem = _straight(horizon=5, n=60)
     mpc, N = problem.mpc, 5
     c = NMPC(problem)
@@ -736,7 +737,8 @@ def test_each_verdict_gives_the_documented_input_and_plan():
                              + [("optimal", (Z2, U2))])
     z, u_prev = np.array([0, 0, 12, 0, 0, 0]), np.array([0, 0])  # integers, as a file may give them
     for k in range(N + 3):
-        step = c.step(k, z, u_prev)
+        # any array of six and two numbers: a column and a row at odd samples
+        step = c.step(k, z.reshape(6, 1), u_prev.reshape(1, 2)) if k % 2 else c.step(k, z, u_prev)
         age = step.info["plan_age"]
         if k == 0 or k == N + 2:
             Zk, Uk = (Z, U) if k == 0 else (Z2, U2)
@@ -964,8 +966,10 @@ def test_solve_once_hands_ipopt_the_given_guess_and_returns_its_iterate():
     rng = np.random.default_rng(10)
     z, u_prev, k = np.array([3.0, 0.2, 12.0, 0.1, 0.0, 0.0]), np.array([0.01, 0.5]), 7
     states, inputs = rng.normal(size=(N + 1, 6)), rng.normal(scale=0.1, size=(N, 2))
+    whole = np.tile([1, 0, 12, 0, 0, 0], (N + 1, 1)), np.ones((N, 2), dtype=int)  # integers: still a float guess
     Z, U = _random_plan(rng, N, problem.mpc)
-    c._solve = script = ScriptedSolve(c, [("optimal", (Z, U)), ("solver_error", None), ("optimal", (Z, U))])
+    c._solve = script = ScriptedSolve(c, [("optimal", (Z, U)), ("solver_error", None), ("optimal", (Z, U)),
+                                          ("solver_error", None)])
     once = c.solve_once(k, z, u_prev, states_guess=states, inputs_guess=inputs)
     Zg, Ug = c._unpack(script.guesses[0])
     want = states.copy()
@@ -993,6 +997,12 @@ def test_solve_once_hands_ipopt_the_given_guess_and_returns_its_iterate():
     np.testing.assert_array_equal(Zg, window)
     np.testing.assert_array_equal(Ug, np.zeros((2, N)))
     assert c._plan is None and c.last_guess == {}
+    failed = c.solve_once(k, z, u_prev, states_guess=whole[0], inputs_guess=whole[1])
+    want = whole[0].astype(float)
+    want[0] = z
+    np.testing.assert_array_equal(failed.predicted_states, want)  # the measured state, not its integer part
+    np.testing.assert_array_equal(failed.predicted_inputs, whole[1])
+    assert failed.predicted_states.dtype == failed.predicted_inputs.dtype == np.float64
 
 
 def _pushed_by_hand(Zg, window, problem, radii, sides, active, centres):

@@ -1101,3 +1101,39 @@ def test_the_rk4_sub_steps_follow_the_cars_own_lateral_eigenvalues(car):
     # the stiffer car needs more sub-steps than Table I's at 1 m/s
     assert prediction_substeps(1.0, 0.05, VehicleParams(C_af=260_000.0, C_ar=300_000.0, m=1300.0, I_z=1800.0)) > \
         prediction_substeps(1.0, 0.05) == 12
+
+
+def test_ipopt_is_quiet_and_set_as_documented(monkeypatch, capfd):
+    """Both solvers get IPOPT's tolerance and constraint-violation tolerance from ``mpc.solver_tolerance``, the
+    paper's acceptable level 1e-4 and the iteration limit, quiet (nothing printed by a solve); the warm one adds
+    IPOPT's warm-start options. ``ipopt_options`` reach both, over the defaults: an iteration limit of 2 stops
+    IPOPT after 2 iterations."""
+    calls = []
+    original = ca.Opti.solver
+
+    def recording(self, name, options):
+        calls.append((name, dict(options)))
+        return original(self, name, options)
+
+    monkeypatch.setattr(ca.Opti, "solver", recording)
+    problem = _straight(horizon=4, n=40, solver_tolerance=3e-7)
+    c = NMPC(problem, max_iter=37)
+    (cold_name, cold), (warm_name, warm) = calls
+    assert cold_name == warm_name == "ipopt"
+    assert cold == {"print_time": False, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                    "ipopt.tol": 3e-7, "ipopt.constr_viol_tol": 3e-7, "ipopt.acceptable_tol": 1e-4,
+                    "ipopt.max_iter": 37}
+    assert warm == {**cold, "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                    "ipopt.warm_start_slack_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+                    "ipopt.mu_init": 1e-4}
+    capfd.readouterr()
+    z = np.array([0.0, 0.5, 12.0, 0.0, 0.0, 0.0])
+    first = c.step(0, z, np.zeros(2))
+    second = c.step(1, z, first.u)
+    assert (first.info["warm_start"], second.info["warm_start"]) == ("cold", "shifted")
+    assert capfd.readouterr() == ("", "")  # IPOPT's banner and iterations, CasADi's timings: none
+    calls.clear()
+    limited = NMPC(problem, ipopt_options={"ipopt.max_iter": 2})
+    assert [options["ipopt.max_iter"] for _, options in calls] == [2, 2]
+    step = limited.step(0, z, np.zeros(2))
+    assert step.info["iterations"] == 2 and step.info["return_status"] == "Maximum_Iterations_Exceeded"

@@ -683,6 +683,9 @@ def test_problem_1s_rows_and_objective_at_any_point(case, moving):
         x = np.concatenate([Z.ravel(order="F"), U.ravel(order="F")])
         f, g, lbg, ubg = (np.asarray(v).ravel() for v in nlp(x, p))
         want, cost = _problem_1_by_hand(problem, c.substeps, Z, U, z_k, z_ref, u_prev, G, h, centres, radii)
+        # the prediction model by its argument names, as its signature ``z_next = F(z, u)`` documents it
+        step_1 = c.model_step(z=Z[:, 0], u=U[:, 0])["z_next"].full().ravel()
+        np.testing.assert_allclose(np.abs(step_1 - Z[:, 1]), want["dynamics"][:6], rtol=1e-12, atol=1e-12)
         assert names == list(want)
         got = np.maximum(lbg - g, g - ubg)
         for name, start, size, _ in c._groups:

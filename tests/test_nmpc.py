@@ -540,7 +540,9 @@ def test_bad_problems_are_named():
     ok = _straight(n=20)
     bad_ref = ok.reference.copy()
     bad_ref[3, 2] = np.nan
-    cases = [(dataclasses.replace(ok, reference=bad_ref), "^reference: must be a finite"),
+    cases = [(dataclasses.replace(ok, reference=bad_ref),
+              r"^reference: must be a finite \(n, 6\) array of \[X, Y, vx, vy, psi, omega\]$"),
+             (dataclasses.replace(ok, width_right=0.0), "^width_right/width_left: road widths must be > 0$"),
              (dataclasses.replace(ok, reference=ok.reference[:, :5]), "^reference: must be a finite"),
              (dataclasses.replace(ok, width_left=0.0), "^width_right/width_left: road widths must be > 0$"),
              (dataclasses.replace(ok, width_right=-1.0), "^width_right/width_left: road widths must be > 0$"),
@@ -637,7 +639,7 @@ def _problem_1_by_hand(problem, substeps, Z, U, z_k, z_ref, u_prev, G, h, centre
 
 
 NLP_CASES = {
-    "paper": {},
+    "paper": {"heading_bound": "absolute"},
     "zoh": {"discretization": "zoh"},
     "zoh, relative heading, no margin, slip bound": {"discretization": "zoh", "heading_bound": "relative",
                                                      "sampling_margin": False, "slip_limit": 0.3},
@@ -688,8 +690,9 @@ def test_problem_1s_rows_and_objective_at_any_point(case, moving):
         np.testing.assert_allclose(np.abs(step_1 - Z[:, 1]), want["dynamics"][:6], rtol=1e-12, atol=1e-12)
         assert names == list(want)
         got = np.maximum(lbg - g, g - ubg)
-        for name, start, size, _ in c._groups:
+        for name, start, size, rows in c._groups:
             assert size == want[name].size, name
+            assert rows == (0 if name == "initial" else size // N) and size == (6 if name == "initial" else rows * N)
             np.testing.assert_allclose(got[start:start + size], want[name], rtol=1e-12, atol=1e-12, err_msg=name)
             signs[name] |= set(np.sign(want[name]).tolist())
         assert float(f[0]) == pytest.approx(cost, rel=1e-12)
@@ -973,7 +976,7 @@ def test_solve_once_hands_ipopt_the_given_guess_and_returns_its_iterate():
     Z, U = _random_plan(rng, N, problem.mpc)
     c._solve = script = ScriptedSolve(c, [("optimal", (Z, U)), ("solver_error", None), ("optimal", (Z, U)),
                                           ("solver_error", None)])
-    once = c.solve_once(k, z, u_prev, states_guess=states, inputs_guess=inputs)
+    once = c.solve_once(k, z.reshape(6, 1), u_prev.reshape(1, 2), states_guess=states, inputs_guess=inputs)
     Zg, Ug = c._unpack(script.guesses[0])
     want = states.copy()
     want[0] = z
@@ -1136,7 +1139,29 @@ def test_ipopt_is_quiet_and_set_as_documented(monkeypatch, capfd):
     assert (first.info["warm_start"], second.info["warm_start"]) == ("cold", "shifted")
     assert capfd.readouterr() == ("", "")  # IPOPT's banner and iterations, CasADi's timings: none
     calls.clear()
+    NMPC(problem)
+    assert [options["ipopt.max_iter"] for _, options in calls] == [200, 200]  # the documented default
+    calls.clear()
     limited = NMPC(problem, ipopt_options={"ipopt.max_iter": 2})
     assert [options["ipopt.max_iter"] for _, options in calls] == [2, 2]
     step = limited.step(0, z, np.zeros(2))
     assert step.info["iterations"] == 2 and step.info["return_status"] == "Maximum_Iterations_Exceeded"
+
+
+def test_the_enlarged_radii_and_the_blocking_discs():
+    """Each disc's radius in the rows is its own plus ``safety_margin``; a disc blocks the road when neither gap
+    beside it, the margin taken off both, is positive or zero (a gap of exactly 0 is the car touching the
+    enlarged disc: passable), on roads of unequal widths either way round."""
+    def blocking(width_right, width_left, radius, margin=0.0):
+        problem = _straight(width_right=width_right, width_left=width_left, obstacles=[Obstacle(30.0, 0.0, radius)],
+                            safety_margin=margin)
+        c = NMPC(problem)
+        np.testing.assert_array_equal(c.radii, [radius + margin])
+        return bool(c.blocking[0])
+
+    assert blocking(1.0, 1.0, 1.5)  # 0.5 m too wide on both sides
+    assert not blocking(3.0, 1.0, 2.2) and not blocking(1.0, 3.0, 2.2)  # 0.8 m free on the wide side
+    assert not blocking(1.0, 1.0, 0.5)  # 0.5 m free on both sides
+    assert not blocking(1.0, 1.0, 1.0)  # exactly 0 m: touching
+    assert blocking(1.0, 1.0, 0.9, margin=0.2) and not blocking(1.0, 1.0, 0.9, margin=0.05)
+    assert not blocking(1.0, 1.0, 0.75, margin=0.25)  # 0.75 + 0.25 = 1: touching again

@@ -619,13 +619,10 @@ class NMPC:
         """Numerical values of every ``opti.parameter``, which obstacles are active, and their
         predicted centres (M, N + 1, 2)."""
         G, h = road_parameters(self.problem, window)
-        Mp = max(self.n_obs, 1)
+        predicted, r, active = obstacle_parameters(self.problem, self.radii, z, window, k)  # (M = 0: empty)
+        Mp = max(self.n_obs, 1)  # one slot of radius 0 without obstacles
         centres, radii = np.zeros((2, self.N + 1, Mp)), np.zeros((1, Mp))
-        active = np.zeros(self.n_obs, dtype=bool)
-        predicted = np.zeros((0, self.N + 1, 2))
-        if self.n_obs:
-            predicted, radii[0, :self.n_obs], active = obstacle_parameters(self.problem, self.radii, z, window, k)
-            centres[:, :, :self.n_obs] = predicted.transpose(2, 1, 0)
+        centres[:, :, :self.n_obs], radii[0, :self.n_obs] = predicted.transpose(2, 1, 0), r
         return [z, window.T, u_prev, G, h, centres.reshape(2, -1), radii], active, predicted
 
     def _initial_guess(self, z: np.ndarray, window: np.ndarray, active: np.ndarray, centres: np.ndarray):
@@ -670,17 +667,10 @@ def _vec(v: np.ndarray, n: int) -> np.ndarray:
 
 
 def _validate(problem: ControlProblem) -> None:
-    """One-line errors naming the field for inputs the NLP cannot use."""
-    mpc = problem.mpc
+    """One-line errors naming the field for inputs the NLP cannot use (``MPCParams`` checks its own fields)."""
     ref = np.asarray(problem.reference)
     if ref.ndim != 2 or ref.shape[1] != 6 or not np.all(np.isfinite(ref)):
         raise ValueError("reference: must be a finite (n, 6) array of [X, Y, vx, vy, psi, omega]")
-    if int(mpc.horizon) < 1:
-        raise ValueError(f"horizon: must be >= 1, got {mpc.horizon}")
-    if mpc.discretization not in ("euler", "zoh"):
-        raise ValueError(f"discretization: must be 'euler' or 'zoh', got {mpc.discretization!r}")
-    if mpc.heading_bound not in ("absolute", "relative"):
-        raise ValueError(f"heading_bound: must be 'absolute' or 'relative', got {mpc.heading_bound!r}")
     if not (problem.width_right > 0 and problem.width_left > 0):
         raise ValueError("width_right/width_left: road widths must be > 0")
     if any(not ob.radius > 0 for ob in problem.obstacles):

@@ -172,3 +172,35 @@ def test_resume_keeps_mutmuts_folder_and_renews_the_copies(tool, tmp_path):
     # a fresh run starts from nothing
     tool._prepare(work, MODULE, ["tests/test_metrics.py"], ["-m", "not slow"])
     assert not (work / "mutants").exists()
+
+
+def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path, monkeypatch, capsys):
+    """``--functions a,Class.b`` hands mutmut those functions' mutants only and says so in the score line and
+    the report; an unknown function, two modules, or with ``--survivors``: a one-line usage error, exit 2."""
+    monkeypatch.setattr(tool, "BUILD", tmp_path)
+    seen = []
+
+    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
+        seen.append(names)
+        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None)
+        tool.classify(report, {_name("summarize", 1): "killed", _name("summarize", 2): "survived"}, _diff,
+                      [], every_mutant=False)
+        return report
+
+    monkeypatch.setattr(tool, "mutate_module", fake)
+    assert tool.main([MODULE, "--functions", "summarize, PathMetrics.extend"]) == 0
+    assert seen == [["mpcbook.metrics.x_summarize__mutmut_*", "mpcbook.metrics.xǁPathMetricsǁextend__mutmut_*"]]
+    out = capsys.readouterr().out
+    assert "mutation score: 1/2 killed (50.0 %) [only summarize, PathMetrics.extend];" in out
+    row = json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]
+    assert row["functions"] == ["summarize", "PathMetrics.extend"] and row["partial"] is True
+    assert "(only summarize, PathMetrics.extend)" in (tmp_path / "report.md").read_text()
+    assert tool.main([MODULE, "--functions", "summarize,no_such"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {MODULE}: --functions: no function no_such (known: ") and "\n" not in err
+    for argv in ([MODULE, "mpcbook/model.py", "--functions", "summarize"], [MODULE, "--functions", "x", "--survivors"]):
+        with pytest.raises(SystemExit) as stop:
+            tool.main(argv)
+        assert stop.value.code == 2
+        assert "--functions takes one module, without --resume or --survivors" in capsys.readouterr().err
+    assert len(seen) == 1

@@ -6,6 +6,7 @@ Usage (from the repository root, with the ``mutation`` extra installed; ``make m
     python tools/mutation.py mpcbook/metrics.py     # one module
     python tools/mutation.py mpcbook/metrics.py --survivors   # re-test only the last run's survivors
     python tools/mutation.py mpcbook/metrics.py --resume      # go on with a stopped run
+    python tools/mutation.py mpcbook/metrics.py --functions summarize,dense_path   # some functions only
 
 Each module is mutated on its own, in a scratch copy of the package and the tests under
 ``build/mutation/<module>/`` (mutmut's ``mutants/`` folder lives there), with the test files the
@@ -84,7 +85,8 @@ class ModuleReport:
     load_before: tuple[float, float, float] = (0.0, 0.0, 0.0)
     load_after: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mutmut_exit_code: int = 0
-    partial: bool = False  # only the last run's survivors were run again (--survivors)
+    partial: bool = False  # only the last run's survivors were run again (--survivors), or some functions
+    functions: list[str] = field(default_factory=list)  # the functions mutated (--functions); empty: all
     untested: list[str] = field(default_factory=list)  # mutants a stopped run had not tested yet
     stopped: bool = False  # the run was stopped (Ctrl-C) before mutmut had tested every mutant
     resumed: bool = False  # went on from a stopped run's verdicts (--resume); `seconds` is this part
@@ -334,7 +336,7 @@ def print_report(report: ModuleReport) -> None:
     print()
     print(f"== {report.module} (tests: {', '.join(report.tests)})")
     print(f"mutation score: {report.killed}/{report.counted} killed ({100 * report.score:.1f} %)"
-          f"{' [survivors re-tested only]' if report.partial else ''}; {len(report.equivalent)} equivalent"
+          f"{_scope(report)}; {len(report.equivalent)} equivalent"
           f" excluded; {report.total} mutants; {report.seconds:.0f} s{' (resumed)' if report.resumed else ''}"
           f" (load {report.load_before[0]:.1f} -> {report.load_after[0]:.1f} on {os.cpu_count()} cores)")
     if report.untested:
@@ -356,6 +358,13 @@ def print_report(report: ModuleReport) -> None:
         print(f"  mutmut exited with code {report.mutmut_exit_code}: the figures above may be incomplete")
 
 
+def _scope(report: ModuleReport) -> str:
+    """What a partial run covered, for the score line."""
+    if report.functions:
+        return f" [only {', '.join(report.functions)}]"
+    return " [survivors re-tested only]" if report.partial else ""
+
+
 def write_reports(reports: list[ModuleReport]) -> None:
     """Merge this run's modules into ``build/mutation/report.json`` and rewrite ``report.md``."""
     BUILD.mkdir(parents=True, exist_ok=True)
@@ -373,6 +382,8 @@ def write_reports(reports: list[ModuleReport]) -> None:
     for module, r in sorted(doc["modules"].items()):
         survivors = ", ".join(f"{m['function']}" for m in r["survived"]) or "none"
         unfinished = f" ({len(r['untested'])} of {r['total']} not tested)" if r.get("untested") else ""
+        if r.get("functions"):
+            unfinished += f" (only {', '.join(r['functions'])})"
         lines.append(f"| {module} | {r['killed']}/{r['counted']}{unfinished} | {100 * r['score']:.1f} %"
                      f" | {len(r['equivalent'])}"
                      f" | {survivors} | {r['seconds']:.0f} s | {r['load_before'][0]:.1f}-{r['load_after'][0]:.1f} |")
@@ -387,10 +398,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="re-test only the survivors of the module's last run (after adding tests)")
     parser.add_argument("--resume", action="store_true",
                         help="go on with the module's stopped run, keeping mutmut's verdicts (not with --survivors)")
+    parser.add_argument("--functions", metavar="NAMES",
+                        help="mutate only these functions of one module, comma-separated (`f` or `Class.method`)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="mutants tested at once")
     args = parser.parse_args(argv)
     if args.resume and args.survivors:
         parser.error("--resume and --survivors do not go together")
+    if args.functions is not None and (args.resume or args.survivors or len(args.modules) != 1):
+        parser.error("--functions takes one module, without --resume or --survivors")
     try:
         table, pytest_args = load_table()
         equivalents = load_equivalents()
@@ -400,6 +415,14 @@ def main(argv: list[str] | None = None) -> int:
         reports = []
         for module in args.modules or list(table):
             names = None
+            if args.functions is not None:
+                functions = [f.strip() for f in args.functions.split(",") if f.strip()]
+                known = function_shas(ROOT / module)
+                missing = [f for f in functions if f not in known]
+                if missing or not functions:
+                    raise UsageError(f"{module}: --functions: no function {', '.join(missing) or '(none given)'}"
+                                     f" (known: {', '.join(known)})")
+                names = [_mangled(module, f) for f in functions]
             if args.survivors:
                 previous = json.loads((BUILD / "report.json").read_text())["modules"].get(module, {})
                 if not previous.get("function_sha"):
@@ -416,6 +439,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
             report = mutate_module(module, table[module], pytest_args, equivalents, args.workers, names,
                                    resume=args.resume)
+            if args.functions is not None:
+                report.functions = functions
             if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed
                 kept = {f: n for f, n in previous["killed_by_function"].items() if f not in changed}
                 report.killed += sum(kept.values())

@@ -14,6 +14,7 @@ from mpcbook.arrays import CASADI, NUMPY
 from mpcbook.constraints import Obstacle
 from mpcbook.controllers.algorithm1 import (
     Algorithm1,
+    _at,
     _linearized_circle,
     _road_direction,
     chord_margin,
@@ -332,3 +333,27 @@ def test_the_first_predicted_position_is_one_step_of_the_model_from_the_measurem
     assert abs(X - Y) > 1e-3  # the two coordinates are different rows
     X, Y = alg._first_position(A, B, c, z, ubar, discrete=True)
     np.testing.assert_allclose([X, Y], (A0 @ z + B0 @ u0 + c0)[:2], rtol=1e-13, atol=1e-13)
+
+
+def test_a_plan_of_integers_is_kept_as_floats_shifted_by_one_sample():
+    """``accept`` stores the plan shifted (Algorithm 1, line 8) as floats, whatever the arrays it is handed."""
+    problem = _winding()
+    alg = Algorithm1(problem)
+    N = problem.mpc.horizon
+    states = np.arange(6 * (N + 1)).reshape(N + 1, 6)  # integers
+    inputs = np.arange(2 * N).reshape(N, 2)
+    alg.accept(states, inputs)
+    assert alg.plan_states.dtype == alg.plan_inputs.dtype == np.float64 and alg.failures_in_a_row == 0
+    np.testing.assert_array_equal(alg.plan_states, np.vstack([states[1:], states[-1:]]))
+    np.testing.assert_array_equal(alg.plan_inputs, np.vstack([inputs[1:], inputs[-1:]]))
+
+
+def test_an_entry_over_the_steps_is_read_at_its_step_and_a_constant_is_itself():
+    """``_at(value, i)``: entry ``i`` of a vector over the steps (an array, a CasADi column or row, two steps
+    long too); a number or a 1 x 1 matrix is a constant and stays itself."""
+    assert _at(np.array([1.0, 2.0, 3.0]), 2) == 3.0
+    assert float(_at(ca.DM([[3.0, 4.0]]), 1)) == 4.0  # a row over two steps
+    assert float(_at(ca.DM([3.0, 4.0]), 1)) == 4.0
+    assert _at(2.5, 3) == 2.5
+    one = ca.DM(7.0)
+    assert _at(one, 1) is one and _at(np.array([[7.0]]), 4).shape == (1, 1)

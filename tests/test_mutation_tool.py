@@ -182,7 +182,8 @@ def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path
 
     def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
         seen.append(names)
-        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None)
+        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None,
+                                   function_sha=tool.function_shas(ROOT / module))
         tool.classify(report, {_name("summarize", 1): "killed", _name("summarize", 2): "survived"}, _diff,
                       [], every_mutant=False)
         return report
@@ -195,6 +196,12 @@ def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path
     row = json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]
     assert row["functions"] == ["summarize", "PathMetrics.extend"] and row["partial"] is True
     assert "(only summarize, PathMetrics.extend)" in (tmp_path / "report.md").read_text()
+    # its survivors re-tested: still a run over those functions only
+    assert tool.main([MODULE, "--survivors"]) == 0
+    assert seen[-1] == [_name("summarize", 2)]
+    assert json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]["functions"] == [
+        "summarize", "PathMetrics.extend"]
+    assert "[only summarize, PathMetrics.extend]" in capsys.readouterr().out
     assert tool.main([MODULE, "--functions", "summarize,no_such"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: {MODULE}: --functions: no function no_such (known: ") and "\n" not in err
@@ -203,4 +210,4 @@ def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path
             tool.main(argv)
         assert stop.value.code == 2
         assert "--functions takes one module, without --resume or --survivors" in capsys.readouterr().err
-    assert len(seen) == 1
+    assert len(seen) == 2

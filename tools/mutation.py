@@ -441,6 +441,8 @@ def main(argv: list[str] | None = None) -> int:
                                    resume=args.resume)
             if args.functions is not None:
                 report.functions = functions
+            elif args.survivors:  # the survivors of a run over some functions: still those functions only
+                report.functions = previous.get("functions", [])
             if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed
                 kept = {f: n for f, n in previous["killed_by_function"].items() if f not in changed}
                 report.killed += sum(kept.values())

@@ -1302,3 +1302,21 @@ def test_the_condensed_rows_and_objective_are_problem_2s_at_any_point(changes):
         np.testing.assert_allclose(np.sort(got[got > 0]), np.sort(excess), rtol=1e-12, atol=1e-12)
         assert 0.5 * x @ H @ x + f @ x + constant == pytest.approx(objective, rel=1e-12)
         np.testing.assert_allclose(cqp.states(u.ravel()), z, rtol=1e-13, atol=1e-12)
+
+
+def test_the_readable_osqp_problem_is_set_up_only_at_the_first_solve_and_at_a_re_solve(recorded):
+    """A warm solve that converges and polishes is taken as it is: one OSQP solve, no cold restart, no new
+    setup, also when only the affine term ``c`` differs from the last QP's; a QP at the last QP's ``z_k`` and
+    ``c`` (a re-solve within a sample) is set up afresh."""
+    sparse, (qp0, qp1) = recorded
+    readable = CvxpyBackend(sparse.layout, "osqp", tolerance=1e-7)
+    readable.solve(qp0)
+    setups, solves = len(RecordingOSQP.setups), len(RecordingOSQP.results)
+    for qp in (qp1, dataclasses.replace(qp1, c=qp1.c + 1e-3)):  # a new z_k; then the same z_k, another c
+        sol = readable.solve(qp)
+        assert sol.status == "optimal" and sol.info["cold_restart"] is False
+        assert (len(RecordingOSQP.setups), len(RecordingOSQP.results)) == (setups, solves + 1)
+        solves += 1
+    sol = readable.solve(dataclasses.replace(qp1, c=qp1.c + 1e-3))  # the last QP's z_k and c again
+    assert sol.status == "optimal" and sol.info["cold_restart"] is False
+    assert (len(RecordingOSQP.setups), len(RecordingOSQP.results)) == (setups + 1, solves + 1)

@@ -357,3 +357,67 @@ def test_an_entry_over_the_steps_is_read_at_its_step_and_a_constant_is_itself():
     assert _at(2.5, 3) == 2.5
     one = ca.DM(7.0)
     assert _at(one, 1) is one and _at(np.array([[7.0]]), 4).shape == (1, 1)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_scheduled_positions_activate_rows_only_when_they_are_a_plan(compiled):
+    """Rule 2 reads the scheduled positions of a plan. At ``k = 0`` without a plan they are the measurement,
+    held, which is no plan: no row. A plan handed to ``data`` (iterated scheduling) is one, also before the
+    first step."""
+    x = np.linspace(0.0, 80.0, 161)
+    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
+    off_reference = Obstacle(8.0, 2.0, 0.5)  # 2 m from the reference: rule 1 never fires
+    problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0, obstacles=(off_reference,),
+                             mpc=MPCParams())
+    N = problem.mpc.horizon
+    z = np.array([8.0, 1.0, 10.0, 0.0, 0.0, 0.0])  # 0.5 m from the disc: inside the 1 m band
+    assert not Algorithm1(problem, compiled=compiled).data(0, z, np.zeros(2)).obs_active.any()
+    plan = Algorithm1(problem, compiled=compiled).data(0, z, np.zeros(2), states=np.tile(z, (N + 1, 1)),
+                                                       inputs=np.zeros((N, 2)))
+    assert plan.obs_active.all()
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_plan_without_a_used_schedule_is_scheduled_without_relaxation(compiled):
+    """The relaxation averages with the schedule the previous QP used; when no QP recorded one (a plan handed
+    to ``accept`` directly, or a first step solved on the reference, the policy's retry), the schedule is
+    the plan's own."""
+    problem = _winding(schedule_relaxation=0.5, horizon=5)
+    states, inputs = STATES.copy(), INPUTS.copy()
+    states[:, 2] += 8.0  # above vx_min: no clip
+    expected = schedule_from_plan(*shifted_plan(states, inputs), problem.mpc.vx_min)
+    alg = Algorithm1(problem, compiled=compiled)
+    alg.accept(states, inputs)
+    np.testing.assert_allclose(alg.data(1, states[1], inputs[0]).schedule, expected, rtol=1e-13, atol=1e-13)
+    retried = Algorithm1(problem, compiled=compiled)
+    retried.data(0, states[0], U_OFF, reference=True)
+    assert retried.used_schedule is None
+    retried.accept(states, inputs)
+    np.testing.assert_allclose(retried.data(1, states[1], inputs[0]).schedule, expected, rtol=1e-13, atol=1e-13)
+    # with a used schedule the relaxation does average
+    alg.data(0, states[0], U_OFF)
+    used = alg.used_schedule.copy()
+    alg.accept(states, inputs)
+    np.testing.assert_allclose(alg.data(1, states[1], inputs[0]).schedule,
+                               0.5 * np.vstack([used[1:], used[-1:]]) + 0.5 * expected, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_retry_and_a_first_step_on_the_reference_are_scheduled_on_the_reference(compiled):
+    """``reference=True`` (the policy's retry) and ``initial_schedule = "reference"`` at ``k = 0`` schedule the QP
+    on :func:`reference_schedule` of the sample's window, whatever the plan; otherwise the plan's schedule."""
+    problem = _winding(horizon=5)
+    N, vx_min = problem.mpc.horizon, problem.mpc.vx_min
+    alg = Algorithm1(problem, compiled=compiled)
+    states, inputs = STATES.copy(), INPUTS.copy()
+    states[:, 2] += 8.0
+    alg.accept(states, inputs)
+    z, u = states[1], inputs[0]
+    on_reference = reference_schedule(z, u, problem.window(3), vx_min)
+    assert np.abs(on_reference - schedule_from_plan(*shifted_plan(states, inputs), vx_min)).max() > 0.1
+    np.testing.assert_allclose(alg.data(3, z, u, reference=True).schedule, on_reference, rtol=1e-13, atol=1e-13)
+    first = Algorithm1(_winding(horizon=5, initial_schedule="reference"), compiled=compiled)
+    np.testing.assert_allclose(first.data(0, Z_OFF, U_OFF).schedule,
+                               reference_schedule(Z_OFF, U_OFF, problem.window(0), vx_min), rtol=1e-13, atol=1e-13)
+    frozen = Algorithm1(problem, compiled=compiled).data(0, Z_OFF, U_OFF).schedule
+    np.testing.assert_allclose(frozen, initial_schedule(Z_OFF, U_OFF, N, vx_min), rtol=1e-13, atol=1e-13)

@@ -421,3 +421,20 @@ def test_a_retry_and_a_first_step_on_the_reference_are_scheduled_on_the_referenc
                                reference_schedule(Z_OFF, U_OFF, problem.window(0), vx_min), rtol=1e-13, atol=1e-13)
     frozen = Algorithm1(problem, compiled=compiled).data(0, Z_OFF, U_OFF).schedule
     np.testing.assert_allclose(frozen, initial_schedule(Z_OFF, U_OFF, N, vx_min), rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_only_algorithm_1s_own_schedule_is_the_relaxations_memory(compiled):
+    """``used_schedule`` is the schedule of the sample's first QP: neither a re-schedule from a plan (iterated
+    scheduling) nor a retry on the reference replaces it."""
+    problem = _winding(horizon=5)
+    alg = Algorithm1(problem, compiled=compiled)
+    own = alg.data(0, Z_OFF, U_OFF).schedule
+    np.testing.assert_array_equal(alg.used_schedule, own)
+    states, inputs = STATES.copy(), INPUTS.copy()
+    states[:, 2] += 8.0
+    rescheduled = alg.data(0, Z_OFF, U_OFF, states=states, inputs=inputs).schedule
+    retried = alg.data(0, Z_OFF, U_OFF, states=states, inputs=inputs, reference=True).schedule
+    alg.data(0, Z_OFF, U_OFF, reference=True)
+    assert np.abs(rescheduled - own).max() > 0.1 and np.abs(retried - own).max() > 0.1
+    np.testing.assert_array_equal(alg.used_schedule, own)

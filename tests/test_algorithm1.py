@@ -438,3 +438,40 @@ def test_only_algorithm_1s_own_schedule_is_the_relaxations_memory(compiled):
     alg.data(0, Z_OFF, U_OFF, reference=True)
     assert np.abs(rescheduled - own).max() > 0.1 and np.abs(retried - own).max() > 0.1
     np.testing.assert_array_equal(alg.used_schedule, own)
+
+
+def _evaluated(value, symbol, at):
+    """A field of :class:`Numbers` built on one symbol, evaluated at ``at`` (vectors over the steps as 1-D)."""
+    if isinstance(value, dict):
+        return {key: _evaluated(v, symbol, at) for key, v in value.items()}
+    if isinstance(value, tuple | list):
+        return type(value)(_evaluated(v, symbol, at) for v in value)
+    if isinstance(value, ca.SX | ca.MX | ca.DM):
+        out = np.array(ca.Function("f", [symbol], [ca.SX(value)])(at), dtype=float)
+        return out.ravel() if out.size > 1 else float(out.ravel()[0])
+    return value
+
+
+@pytest.mark.parametrize("symbolic", ["z", "plan_states", "z_ref"])
+def test_the_numbers_of_a_sample_take_casadis_operations_for_one_symbol_among_numbers(symbolic):
+    """Any of the measurement, the plan and the reference window alone a CasADi symbol (the others NumPy):
+    CasADi's operations throughout (warnings as errors), and the same QP as NumPy's at the symbol's value."""
+    from test_kernel import assert_same_qp
+
+    alg = Algorithm1(_winding(horizon=5, path_margin=True), compiled=False)
+    states = STATES.copy()
+    states[:, 2] += 8.0
+    states[:, :2] = alg.problem.window(2)[:, :2] + 0.3  # near the reference, so rows are active
+    args = {"z": Z_OFF + np.r_[alg.problem.window(2)[0, :2], np.zeros(4)], "u_prev": U_OFF,
+            "z_ref": alg.problem.window(2), "plan_states": states, "plan_inputs": INPUTS.copy(),
+            "used": np.zeros((5, 4)), "w": 0.0, "use_reference": False, "has_plan": True, "t": 0.1,
+            "scene": alg.scene}
+    want = alg.stage_qp(alg.numbers(**args))
+    assert want.obs_active.any()
+    value = args[symbolic]
+    symbol = ca.SX.sym(symbolic, *value.shape)
+    with casadi_only():
+        n = alg.numbers(**{**args, symbolic: symbol})
+    at = value.reshape(value.shape[0], -1)
+    got = alg.stage_qp(type(n)(**{f: _evaluated(getattr(n, f), symbol, at) for f in n.__dataclass_fields__}))
+    assert_same_qp(got, want, tol=1e-13)

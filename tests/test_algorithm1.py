@@ -475,3 +475,26 @@ def test_the_numbers_of_a_sample_take_casadis_operations_for_one_symbol_among_nu
     at = value.reshape(value.shape[0], -1)
     got = alg.stage_qp(type(n)(**{f: _evaluated(getattr(n, f), symbol, at) for f in n.__dataclass_fields__}))
     assert_same_qp(got, want, tol=1e-13)
+
+
+@pytest.mark.parametrize("single", ["z", "u_prev", "states", "inputs"])
+def test_a_sample_handed_single_precision_arrays_is_computed_in_double(single):
+    """``data`` converts the measurement, the previous input and a plan to float64 first: a float32 argument
+    gives the QP of its float64 value, bit for bit (the LTV embedding's entries and the path margin, evaluated
+    in NumPy, would otherwise be rounded to single precision)."""
+    from test_kernel import FIELDS
+
+    problem = _winding(horizon=5, embedding="ltv", path_margin=True)
+    k = 6  # the reference passes the obstacle: rule 1 fires without a plan
+    states = STATES.copy()
+    states[:, 2] += 8.0
+    states[:, :2] = problem.window(k)[:, :2] + 0.3  # near the obstacle too
+    values = {"z": Z_OFF, "u_prev": U_OFF, "states": states, "inputs": INPUTS}
+    values = {name: value.astype(np.float32).astype(float) for name, value in values.items()}  # float32 values
+    cases = [values] if single in ("states", "inputs") else [values, {"z": values["z"], "u_prev": values["u_prev"]}]
+    for args in cases:  # a re-schedule from the plan; the first step, on the held measurement
+        want = Algorithm1(problem, compiled=False).data(k, **args)
+        assert want.obs_active.any()
+        got = Algorithm1(problem, compiled=False).data(k, **{**args, single: args[single].astype(np.float32)})
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)

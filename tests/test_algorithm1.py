@@ -498,3 +498,34 @@ def test_a_sample_handed_single_precision_arrays_is_computed_in_double(single):
         got = Algorithm1(problem, compiled=False).data(k, **{**args, single: args[single].astype(np.float32)})
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+
+
+def test_an_unknown_kind_of_obstacle_row_is_named_in_one_line():
+    with pytest.raises(ValueError) as err:
+        Algorithm1(_winding(), obstacle_rows="circle")
+    assert str(err.value) == "obstacle_rows: must be 'tangent' or 'linearized', got 'circle'"
+
+
+def test_the_scene_is_the_road_the_box_and_each_obstacles_data_in_the_documented_order():
+    """``scene``: ``R_1, R_2``, the position box, then per obstacle ``x, y, vx, vy, r, side, blocked, t_x, t_y``.
+    A straight road along X (2 m right, 3 m left, 0.25 m safety margin): the side is the wider gap, the road is
+    blocked only when both gaps are negative (a gap of exactly 0 leaves the road open), and ``t`` is the road's
+    direction at a blocking obstacle, zero otherwise."""
+    x = np.linspace(0.0, 120.0, 241)
+    problem = ControlProblem(reference=kinematic_reference(x, np.zeros_like(x), 0.05), width_right=2.0,
+                             width_left=3.0, position_bounds=(-5.0, 200.0, -10.0, 10.0),
+                             obstacles=(Obstacle(20.0, -0.5, 0.5), Obstacle(40.0, -0.5, 0.5, vx=3.0, vy=0.3),
+                                        Obstacle(60.0, 0.0, 2.75), Obstacle(80.0, 0.5, 2.75)),
+                             mpc=MPCParams(safety_margin=0.25))
+    alg = Algorithm1(problem)
+    # gaps (left, right): (2.75, 0.75); the second starts right of the reference (its free side would be
+    # the left) but has drifted to y = 1.21 where the car meets it: (1.04, 2.46); (0, -1); (-0.5, -0.5)
+    expected = [2.0, 3.0, -5.0, 200.0, -10.0, 10.0,
+                20.0, -0.5, 0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0,
+                40.0, -0.5, 3.0, 0.3, 0.5, -1.0, 0.0, 0.0, 0.0,
+                60.0, 0.0, 0.0, 0.0, 2.75, 1.0, 0.0, 0.0, 0.0,
+                80.0, 0.5, 0.0, 0.0, 2.75, 1.0, 1.0, 1.0, 0.0]
+    assert alg.scene.dtype == np.float64
+    np.testing.assert_array_equal(alg.scene, expected)
+    assert alg.sides == (1, -1, 1, 1)
+    assert [d is None for d in alg.blocked] == [True, True, True, False]

@@ -306,7 +306,7 @@ class Algorithm1:
         out = [p.width_right, p.width_left, *p.position_bounds]
         for ob, side, direction in zip(p.obstacles, self.sides, self.blocked, strict=True):
             t_x, t_y = (0.0, 0.0) if direction is None else (float(direction[0]), float(direction[1]))
-            out += [ob.x, ob.y, getattr(ob, "vx", 0.0), getattr(ob, "vy", 0.0), ob.radius, float(side),
+            out += [ob.x, ob.y, ob.vx, ob.vy, ob.radius, float(side),
                     float(direction is not None), t_x, t_y]
         return np.array(out, dtype=float)
 

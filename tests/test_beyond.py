@@ -244,8 +244,11 @@ def test_paper_obstacle_hard_secant_is_feasible_clears_and_costs_within_5_percen
     assert res.summary["steering"]["peak_abs_delta_rad"] < sc.mpc.delta_max  # no chattering to the limit
 
 
-def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation():
-    mpc = MPCParams(embedding="secant", obstacle_constraint="hard")
+@pytest.mark.parametrize("discretization, factor", [("euler", 0.5), ("zoh", 0.125)])
+def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation(discretization, factor):
+    """The path's deviation from the chord within a sample: ``ts^2 / 2`` times the planar acceleration
+    after an Euler step, ``ts^2 / 8`` after the exact (zero-order hold) one (the module notes)."""
+    mpc = MPCParams(embedding="secant", obstacle_constraint="hard", discretization=discretization)
     problem, z0 = bend_problem(mpc)
     ctrl = LPVMPC(problem)
     z, u_prev = drive_to(ctrl, problem, z0, 30)
@@ -269,7 +272,7 @@ def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation():
         for k in (i, i + 1):
             if k < mpc.horizon:
                 f = dynamics(states[k], inputs[k])
-                devs.append(0.5 * 0.05**2 * math.hypot(inputs[k, 1], f[3] + states[k, 5] * states[k, 2]))
+                devs.append(factor * mpc.ts**2 * math.hypot(inputs[k, 1], f[3] + states[k, 5] * states[k, 2]))
         assert shift[0, i] == pytest.approx(max(devs), rel=1e-12)
     assert 1e-4 < shift[data.obs_active].max() < 0.05  # millimetres to centimetres, as the note says
 

@@ -15,7 +15,7 @@ from mpcbook.controllers.algorithm1 import Algorithm1, rollout
 from mpcbook.controllers.base import ControlProblem
 from mpcbook.controllers.lpvmpc import LPVMPC
 from mpcbook.model import dynamics, euler_step
-from mpcbook.params import MPCParams, ParameterError
+from mpcbook.params import MPCParams, ParameterError, VehicleParams
 from mpcbook.reference import kinematic_reference
 from mpcbook.scenario import ScenarioError, load_scenario, parse_scenario
 from mpcbook.simulate import run_closed_loop
@@ -247,9 +247,12 @@ def test_paper_obstacle_hard_secant_is_feasible_clears_and_costs_within_5_percen
 @pytest.mark.parametrize("discretization, factor", [("euler", 0.5), ("zoh", 0.125)])
 def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation(discretization, factor):
     """The path's deviation from the chord within a sample: ``ts^2 / 2`` times the planar acceleration
-    after an Euler step, ``ts^2 / 8`` after the exact (zero-order hold) one (the module notes)."""
+    after an Euler step, ``ts^2 / 8`` after the exact (zero-order hold) one (the module notes), for a car
+    other than Table I's."""
     mpc = MPCParams(embedding="secant", obstacle_constraint="hard", discretization=discretization)
     problem, z0 = bend_problem(mpc)
+    car = VehicleParams(m=1500.0, C_af=120_000.0, l_f=1.3)
+    problem = ControlProblem(**{**problem.__dict__, "vehicle": car})
     ctrl = LPVMPC(problem)
     z, u_prev = drive_to(ctrl, problem, z0, 30)
     algs = [Algorithm1(with_mpc(problem, path_margin=margin)) for margin in (True, False)]
@@ -271,7 +274,7 @@ def test_path_margin_moves_active_rows_out_by_the_in_sample_deviation(discretiza
         devs = []
         for k in (i, i + 1):
             if k < mpc.horizon:
-                f = dynamics(states[k], inputs[k])
+                f = dynamics(states[k], inputs[k], car)
                 devs.append(factor * mpc.ts**2 * math.hypot(inputs[k, 1], f[3] + states[k, 5] * states[k, 2]))
         assert shift[0, i] == pytest.approx(max(devs), rel=1e-12)
     assert 1e-4 < shift[data.obs_active].max() < 0.05  # millimetres to centimetres, as the note says

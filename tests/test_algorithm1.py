@@ -529,3 +529,24 @@ def test_the_scene_is_the_road_the_box_and_each_obstacles_data_in_the_documented
     np.testing.assert_array_equal(alg.scene, expected)
     assert alg.sides == (1, -1, 1, 1)
     assert [d is None for d in alg.blocked] == [True, True, True, False]
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_path_margin_of_a_straight_cruise_is_zero(compiled):
+    """Driving straight at constant speed the path is its chord (no acceleration, no lateral acceleration):
+    the path margin moves no row, the last step's included, and every number stays finite."""
+    x = np.linspace(0.0, 120.0, 241)
+    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
+    N = MPCParams().horizon
+    window = ControlProblem(reference=reference, width_right=3.0, width_left=3.0).window(0)
+    obstacle = Obstacle(float(window[N, 0]), 0.0, 0.5)  # on the last predicted step's reference point
+    rows = []
+    for margin in (True, False):
+        problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0, obstacles=(obstacle,),
+                                 mpc=MPCParams(path_margin=margin))
+        rows.append(Algorithm1(problem, compiled=compiled).data(0, reference[0], np.zeros(2)))
+    moved, plain = rows
+    assert moved.obs_active[0, -1]
+    for name in ("obs_a", "obs_b", "obs_c"):
+        assert np.all(np.isfinite(getattr(moved, name)))
+        np.testing.assert_array_equal(getattr(moved, name), getattr(plain, name))

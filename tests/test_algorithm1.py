@@ -550,3 +550,59 @@ def test_the_path_margin_of_a_straight_cruise_is_zero(compiled):
     for name in ("obs_a", "obs_b", "obs_c"):
         assert np.all(np.isfinite(getattr(moved, name)))
         np.testing.assert_array_equal(getattr(moved, name), getattr(plain, name))
+
+
+@pytest.mark.parametrize("sampling_margin", [True, False])
+@pytest.mark.parametrize("velocity", [(0.0, 0.0), (2.0, -0.5)])
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_linearised_circle_rows_are_eq_7_cut_at_the_scheduled_positions(sampling_margin, velocity, compiled):
+    """The rows of the real-time iteration, written out one step at a time: for step ``i`` the circle of
+    eq. (7) around the centre at ``t_k + i ts``, radius ``r + safety`` plus the path's deviation from its
+    chord within the sample (``ts^2 / 2`` times the planar acceleration, the larger of the two intervals
+    around the step) and, with the sampling margin, the chord ``L^2 / 4`` of one sample of travel relative
+    to the obstacle, cut by its tangent plane at the scheduled position; active by rule 1 or rule 2."""
+    from mpcbook.model import dynamics
+
+    problem = _winding(horizon=5, safety_margin=0.2, sampling_margin=sampling_margin, embedding="ltv")
+    problem = ControlProblem(**{**problem.__dict__, "obstacles": (Obstacle(4.0, 1.2, 0.5, *velocity),)})
+    alg = Algorithm1(problem, compiled=compiled, obstacle_rows="linearized")
+    mpc, N, ts, car = problem.mpc, 5, problem.mpc.ts, problem.vehicle
+    ob, r = problem.obstacles[0], 0.5 + 0.2
+    k = 4
+    window = problem.window(k)
+    g = np.random.default_rng(5)
+    states = window.copy()
+    states[:, :2] += g.uniform(-0.6, 0.6, (N + 1, 2))
+    states[:, 3] = g.uniform(-0.5, 0.5, N + 1)
+    states[:, 5] = g.uniform(-0.4, 0.4, N + 1)
+    inputs = np.column_stack([g.uniform(-0.1, 0.1, N), g.uniform(-3.0, 2.0, N)])
+    qp = alg.data(k, states[0], inputs[0], states=states, inputs=inputs)
+    p = qp.schedule  # (vx, vy, delta, psi), steps 0..N-1
+    np.testing.assert_allclose(p, schedule_from_plan(states, inputs, mpc.vx_min), rtol=1e-15)
+    dev = []
+    for j in range(N):
+        zbar = np.array([states[j, 0], states[j, 1], p[j, 0], p[j, 1], p[j, 3], states[j, 5]])
+        f = dynamics(zbar, np.array([p[j, 2], inputs[j, 1]]), car)
+        dev.append(0.5 * ts**2 * math.hypot(inputs[j, 1], f[3] + zbar[5] * zbar[2]))
+    dev.append(0.0)
+    checked = 0
+    for i in range(1, N + 1):
+        centre = ob.center_at((k + i) * ts)
+        vx, psi = p[min(i, N - 1), 0], p[min(i, N - 1), 3]
+        L = math.hypot(vx * math.cos(psi) - ob.vx, vx * math.sin(psi) - ob.vy) * ts
+        chord = math.sqrt(r**2 + L**2 / 4) - r if sampling_margin else 0.0
+        active = (math.dist(window[i, :2], centre) < r
+                  or math.dist(states[i, :2], centre) <= r + chord + mpc.activation_band + L)
+        assert qp.obs_active[0, i - 1] == active, i
+        if not active:
+            continue
+        R = r + (max(dev[i - 1], dev[i]) if sampling_margin else 0.0)
+        R2 = R**2 + (L**2 / 4 if sampling_margin else 0.0)
+        d = states[i, :2] - centre
+        n = d / np.linalg.norm(d)
+        c = n @ centre + (d @ d + R2) / (2 * np.linalg.norm(d))
+        a, b = qp.obs_a[0, i - 1], qp.obs_b[0, i - 1]
+        np.testing.assert_allclose([a, b], n, rtol=1e-12, atol=1e-12)
+        assert qp.obs_c[0, i - 1] + a * qp.origin[0] + b * qp.origin[1] == pytest.approx(c, rel=1e-12, abs=1e-12)
+        checked += 1
+    assert checked >= 2

@@ -606,3 +606,21 @@ def test_the_linearised_circle_rows_are_eq_7_cut_at_the_scheduled_positions(samp
         assert qp.obs_c[0, i - 1] + a * qp.origin[0] + b * qp.origin[1] == pytest.approx(c, rel=1e-12, abs=1e-12)
         checked += 1
     assert checked >= 2
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_rule_2_includes_a_scheduled_position_exactly_on_its_band(compiled):
+    """Rule 2 fires when the scheduled position is within ``r + margin + band + vx ts`` of the centre, the
+    bound included. Binary-exact numbers: 0.5 + 0.25 + 1.0 + 10 * 0.05 = 2.25 m, sampling margin off."""
+    x = np.linspace(0.0, 120.0, 241)
+    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
+    problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0,
+                             obstacles=(Obstacle(20.0, 2.5, 0.5),),  # 2.5 m off the reference: no rule 1
+                             mpc=MPCParams(safety_margin=0.25, sampling_margin=False, activation_band=1.0))
+    N = problem.mpc.horizon
+    plan = np.tile([20.0, 0.25, 10.0, 0.0, 0.0, 0.0], (N + 1, 1))  # 2.25 m below the centre
+    on = Algorithm1(problem, compiled=compiled).data(0, plan[0], np.zeros(2), states=plan, inputs=np.zeros((N, 2)))
+    assert on.obs_active.all()
+    plan[:, 1] = 2.5 - np.nextafter(2.25, 3.0)  # one rounding step further
+    off = Algorithm1(problem, compiled=compiled).data(0, plan[0], np.zeros(2), states=plan, inputs=np.zeros((N, 2)))
+    assert not off.obs_active.any()

@@ -219,7 +219,12 @@ def _run_mutmut(work: Path, names: list[str], workers: int) -> tuple[int, bool]:
     mutmut = Path(sys.executable).with_name("mutmut")
     if not mutmut.exists():
         raise UsageError("mutmut is not installed: `make mutation` installs it (the `mutation` extra)")
-    env = dict(os.environ, MPLBACKEND="Agg", MPCBOOK_QUICK="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    # MPCBOOK_COMPILE=0: the compiled kernels run in CasADi's virtual machine (the same numbers, a slow test
+    # checks it). A mutant of Algorithm 1's numbers changes the kernels, so with a C compiler every such mutant
+    # would build its own libraries before a test could fail (measured: 6.2 s of gcc for paper-obstacle's fused
+    # DAQP kernel, 1.4 s for the sparse backend's; each test scenario and setting is one more build).
+    env = dict(os.environ, MPLBACKEND="Agg", MPCBOOK_QUICK="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               MPCBOOK_COMPILE="0")
     cmd = [str(mutmut), "run", "--max-children", str(workers), *names]
     process = subprocess.Popen(cmd, cwd=work, env=env)
     try:

@@ -624,3 +624,26 @@ def test_rule_2_includes_a_scheduled_position_exactly_on_its_band(compiled):
     plan[:, 1] = 2.5 - np.nextafter(2.25, 3.0)  # one rounding step further
     off = Algorithm1(problem, compiled=compiled).data(0, plan[0], np.zeros(2), states=plan, inputs=np.zeros((N, 2)))
     assert not off.obs_active.any()
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_linearised_circle_of_a_straight_cruise_without_the_sampling_margin_has_the_discs_radius(compiled):
+    """Without the sampling margin the real-time iteration's circle is the enlarged disc itself; driving straight
+    at constant speed (no in-sample deviation at all) every number stays finite."""
+    x = np.linspace(0.0, 120.0, 241)
+    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
+    N = MPCParams().horizon
+    obstacle = Obstacle(3.0, 0.5, 0.5)  # the reference enters the enlarged disc at steps 5-7
+    problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0, obstacles=(obstacle,),
+                             mpc=MPCParams(sampling_margin=False, safety_margin=0.25))
+    plan = np.tile(reference[0], (N + 1, 1))  # held at the start, 3 m behind the disc
+    qp = Algorithm1(problem, compiled=compiled, obstacle_rows="linearized").data(0, reference[0], np.zeros(2),
+                                                                                 states=plan, inputs=np.zeros((N, 2)))
+    assert qp.obs_active.any()
+    for name in ("obs_a", "obs_b", "obs_c"):
+        assert np.all(np.isfinite(getattr(qp, name)))
+    d = reference[0, :2] - obstacle.center
+    R = 0.5 + 0.25
+    c = d @ obstacle.center / np.linalg.norm(d) + (d @ d + R**2) / (2 * np.linalg.norm(d))
+    world = qp.obs_c[qp.obs_active] + qp.obs_a[qp.obs_active] * qp.origin[0] + qp.obs_b[qp.obs_active] * qp.origin[1]
+    np.testing.assert_allclose(world, c, rtol=1e-13)

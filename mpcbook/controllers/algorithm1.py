@@ -410,10 +410,10 @@ class Algorithm1:
                 a_j, b_j, c_j = _linearized_circle(plan_states[1:, 0] - cx, plan_states[1:, 1] - cy, cx, cy,
                                                    disc + deviation, step_length, mpc.sampling_margin, xp)
             # a blocked road: the rear tangent t . (p - centre) <= -(r + margin) on every step once any fires
-            any_on = xp.logical_or(xp.any(on), 0.0 * margin > 1.0)
-            active = xp.where(blocked, any_on, on)
-            a_j = xp.where(blocked, -t_x + 0.0 * margin, a_j)
-            b_j = xp.where(blocked, -t_y + 0.0 * margin, b_j)
+            zero = xp.zeros_like(margin)  # over the steps
+            active = xp.where(blocked, xp.logical_or(xp.any(on), zero), on)
+            a_j = xp.where(blocked, zero - t_x, a_j)
+            b_j = xp.where(blocked, zero - t_y, b_j)
             c_j = xp.where(blocked, -(t_x * cx + t_y * cy) + radius + margin, c_j)
             obstacles.append((xp.where(active, a_j, 0.0), xp.where(active, b_j, 0.0), xp.where(active, c_j, -1.0),
                               active))

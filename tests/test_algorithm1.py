@@ -286,6 +286,10 @@ def test_the_pieces_read_any_real_numbers_as_floats():
     alg = Algorithm1(_winding())
     u, fallback_states, _ = alg.fallback(F(Z_OFF), U_OFF)
     assert fallback_states.dtype == np.float64 and np.array_equal(fallback_states[0], Z_OFF.astype(float))
+    lengths = F(np.abs(STATES[:, 2]))
+    for given in (lengths, lengths.astype(float).astype(np.float32)):
+        got = chord_margin(0.5, given)
+        assert got.dtype == np.float64 and np.array_equal(got, chord_margin(0.5, given.astype(float)))
 
 
 def test_the_trust_region_violation_of_a_one_step_horizon_is_the_steering_excess():

@@ -651,3 +651,38 @@ def test_a_linearised_circle_of_a_straight_cruise_without_the_sampling_margin_ha
     c = d @ obstacle.center / np.linalg.norm(d) + (d @ d + R**2) / (2 * np.linalg.norm(d))
     world = qp.obs_c[qp.obs_active] + qp.obs_a[qp.obs_active] * qp.origin[0] + qp.obs_b[qp.obs_active] * qp.origin[1]
     np.testing.assert_allclose(world, c, rtol=1e-13)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_path_margin_moves_the_first_row_only_as_far_as_the_first_predicted_position_allows(compiled):
+    """Step 1's position is fixed by the measurement, so its row is moved out by the path's deviation only as far
+    as that position stays inside: by ``clip(a X_1 + b Y_1 - c, 0, shift)``. The measurement is moved along the
+    row's normal so that the first position lies far inside, half the shift inside, and outside."""
+    k = 7  # the reference's step 1 is in the enlarged disc
+    problem = _winding(horizon=5, path_margin=True)
+    plain_problem = _winding(horizon=5, path_margin=False)
+    u_prev = np.array([0.05, 1.5])  # accelerating and steering: the path leaves its chord
+    z = np.r_[problem.window(k)[0, :2], 11.0, 0.3, problem.window(k)[0, 4], 0.2]
+
+    def first_row(problem, z):
+        qp = Algorithm1(problem, compiled=compiled).data(k, z, u_prev)
+        assert qp.obs_active[0, 0]
+        a, b = qp.obs_a[0, 0], qp.obs_b[0, 0]
+        c = qp.obs_c[0, 0] + a * qp.origin[0] + b * qp.origin[1]  # in the map's frame
+        u0 = np.array([qp.schedule[0, 2], u_prev[1]])  # the schedule's first input
+        X1, Y1 = (qp.A[0] @ qp.z0 + qp.B[0] @ u0 + qp.c[0])[:2] + qp.origin  # step 1, from the measurement
+        return np.array([a, b]), c, a * X1 + b * Y1
+
+    n, c_plain, inside = first_row(plain_problem, z)
+    z_far = z.copy()
+    z_far[:2] += (5.0 - (inside - c_plain)) * n  # the first position 5 m inside its half-space
+    n_far, c_far, _ = first_row(problem, z_far)
+    full = c_far - first_row(plain_problem, z_far)[1]  # the whole shift
+    assert 1e-4 < full < 0.05
+    for target, expected in ((0.5 * full, 0.5 * full), (-0.2, 0.0)):
+        moved_z = z.copy()
+        moved_z[:2] += (target - (inside - c_plain)) * n
+        _, c, _ = first_row(problem, moved_z)
+        _, c0, slack = first_row(plain_problem, moved_z)
+        assert slack - c0 == pytest.approx(target, abs=1e-9)
+        assert c - c0 == pytest.approx(expected, rel=1e-9, abs=1e-12)

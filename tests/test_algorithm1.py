@@ -160,6 +160,7 @@ def test_the_numpy_path_under_zoh_is_the_prediction_model_of_its_schedule(embedd
     np.testing.assert_array_equal(qp.trust_states[:N], p[:, [0, 1, 3]])
     np.testing.assert_array_equal(qp.trust_inputs, p[:, 2])
     assert qp.trust_states.shape == (N + 1, 3)
+    np.testing.assert_array_equal(qp.trust_states[N], Z_OFF[[2, 3, 4]])  # the held measurement's vx, vy, psi
 
 
 def test_the_trust_region_violation_is_the_largest_excess_over_its_radii():
@@ -686,3 +687,24 @@ def test_the_path_margin_moves_the_first_row_only_as_far_as_the_first_predicted_
         _, c0, slack = first_row(plain_problem, moved_z)
         assert slack - c0 == pytest.approx(target, abs=1e-9)
         assert c - c0 == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_qp_is_centred_on_the_measured_position(compiled):
+    """Positions in the QP are relative to the measured one (the module notes of ``qp``): the origin is the
+    measured ``(X, Y)``, the first state's position is zero, and a finite position box, the reference and
+    the road rows are moved with it."""
+    base = _winding(horizon=5)
+    problem = ControlProblem(**{**base.__dict__, "position_bounds": (-4.0, 90.0, -6.0, 7.0)})
+    z = np.array([3.25, -1.5, 11.0, 0.2, 0.1, 0.05])
+    qp = Algorithm1(problem, compiled=compiled).data(2, z, U_OFF)
+    np.testing.assert_array_equal(qp.origin, [3.25, -1.5])
+    np.testing.assert_array_equal(qp.z0, [0.0, 0.0, 11.0, 0.2, 0.1, 0.05])
+    np.testing.assert_array_equal(qp.box, [-4.0 - 3.25, 90.0 - 3.25, -6.0 + 1.5, 7.0 + 1.5])
+    window = problem.window(2)
+    np.testing.assert_allclose(qp.z_ref[:, :2], window[:, :2] - z[:2], rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(qp.z_ref[:, 2:], window[:, 2:])
+    shift = qp.road_normal @ z[:2]
+    plain = Algorithm1(_winding(horizon=5), compiled=compiled).data(2, np.r_[0.0, 0.0, z[2:]], U_OFF)
+    np.testing.assert_allclose(qp.road_upper, plain.road_upper - shift, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(qp.road_lower, plain.road_lower - shift, rtol=1e-13, atol=1e-13)

@@ -708,3 +708,54 @@ def test_the_qp_is_centred_on_the_measured_position(compiled):
     plain = Algorithm1(_winding(horizon=5), compiled=compiled).data(2, np.r_[0.0, 0.0, z[2:]], U_OFF)
     np.testing.assert_allclose(qp.road_upper, plain.road_upper - shift, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(qp.road_lower, plain.road_lower - shift, rtol=1e-13, atol=1e-13)
+
+
+def test_the_reference_schedule_of_a_stopped_reference_keeps_the_previous_steering():
+    """A reference that stops (a road retimed to a stop before a blockage) has ``vx_ref = 0``: the schedule's
+    steering is still ``delta_{k-1}`` on every step and every number is finite."""
+    z_ref = STATES.copy()
+    z_ref[:, 2] = 0.0
+    p = reference_schedule(Z_OFF, U_OFF, z_ref, 0.5)
+    assert np.all(np.isfinite(p))
+    np.testing.assert_array_equal(p[:, 2], np.full(5, U_OFF[0]))
+    np.testing.assert_array_equal(p[1:, 0], np.full(4, 0.5))  # clipped to vx_min
+
+
+def test_a_moving_obstacle_that_blocks_the_road_is_stopped_behind_where_the_car_meets_it():
+    """The rear tangent of a blocking obstacle faces the road's direction where the car meets it, which for a
+    moving obstacle is not the reference point nearest to where it starts."""
+    x = np.linspace(0.0, 40.0, 81)
+    reference = kinematic_reference(x, 0.05 * x**2 / 4, 0.05)
+    k = 40
+    wide = Obstacle(reference[k, 0] - 3.0 * k * 0.05, reference[k, 1], 3.5, vx=3.0)  # there at t = k ts
+    problem = ControlProblem(reference=reference, width_right=2.0, width_left=2.0, obstacles=(wide,),
+                             mpc=MPCParams())
+    alg = Algorithm1(problem)
+    np.testing.assert_allclose(alg.blocked[0], [math.cos(reference[k, 4]), math.sin(reference[k, 4])],
+                               rtol=0, atol=1e-15)
+    start = int(np.argmin(np.hypot(reference[:, 0] - wide.x, reference[:, 1] - wide.y)))
+    assert abs(reference[start, 4] - reference[k, 4]) > 0.1  # the road turns between the two points
+    np.testing.assert_array_equal(alg.scene[6 + 7:6 + 9], alg.blocked[0])
+
+
+def test_the_failures_in_a_row_count_from_zero_after_a_reset():
+    """``fallback`` counts the failures in a row from 0 after ``reset``: the first has no plan (brake), the
+    next ``N - 1`` use the plan the fallback stored, and failure ``N + 1`` brakes again (the plan is used up)."""
+    from mpcbook.controllers.base import admissible_input, fallback_input
+
+    problem = _winding(horizon=5)
+    mpc, N = problem.mpc, 5
+    alg = Algorithm1(problem)
+    alg.accept(STATES, INPUTS)
+    alg.reset()
+    assert alg.failures_in_a_row == 0 and alg.plan_states is None
+    z, u_prev = Z_OFF, U_OFF
+    for failure in range(1, N + 2):
+        planned = None if alg.plan_inputs is None else alg.plan_inputs[0].copy()
+        u, _, _ = alg.fallback(z, u_prev)
+        assert alg.failures_in_a_row == failure
+        if failure in (1, N + 1):
+            np.testing.assert_array_equal(u, fallback_input(u_prev, mpc))
+        else:
+            np.testing.assert_array_equal(u, admissible_input(planned, u_prev, mpc))
+        u_prev = u

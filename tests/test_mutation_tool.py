@@ -211,3 +211,32 @@ def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path
         assert stop.value.code == 2
         assert "--functions takes one module, without --resume or --survivors" in capsys.readouterr().err
     assert len(seen) == 2
+
+
+def test_survivors_merge_counts_every_mutant_once(tool, tmp_path, monkeypatch, capsys):
+    """``--survivors`` after a stopped run re-tests its survivors and its untested mutants; the merged report
+    counts each of the module's mutants once: the kept verdicts, plus the re-tested ones."""
+    monkeypatch.setattr(tool, "BUILD", tmp_path)
+    runs = iter([{_name("summarize", 1): "killed", _name("summarize", 2): "survived",
+                  _name("clearance", 1): "not checked", _name("clearance", 2): "killed"},
+                 {_name("summarize", 2): "killed", _name("clearance", 1): "survived"}])
+    seen = []
+
+    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
+        seen.append(names)
+        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None,
+                                   function_sha=tool.function_shas(ROOT / module))
+        tool.classify(report, next(runs), _diff, [], every_mutant=names is None)
+        report.stopped = bool(report.untested)
+        return report
+
+    monkeypatch.setattr(tool, "mutate_module", fake)
+    assert tool.main([MODULE]) == 130  # stopped with one mutant not tested
+    assert tool.main([MODULE, "--survivors"]) == 0
+    assert sorted(seen[-1]) == sorted([_name("summarize", 2), _name("clearance", 1)])
+    row = json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]
+    assert (row["total"], row["killed"], row["counted"], row["untested"]) == (4, 3, 4, [])
+    assert row["total_by_function"] == {"summarize": 2, "clearance": 2}
+    assert row["killed_by_function"] == {"summarize": 2, "clearance": 1}
+    assert "mutation score: 3/4 killed (75.0 %) [survivors re-tested only]; 0 equivalent excluded; 4 mutants;" in (
+        capsys.readouterr().out)

@@ -451,14 +451,14 @@ def main(argv: list[str] | None = None) -> int:
             if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed
                 kept = {f: n for f, n in previous["killed_by_function"].items() if f not in changed}
                 report.killed += sum(kept.values())
-                report.total += sum(n for f, n in previous["total_by_function"].items() if f not in changed) - sum(
-                    1 for m in previous["survived"] if m["function"] not in changed)
                 report.equivalent += [Mutant(**m) for m in previous["equivalent"] if m["function"] not in changed]
                 for f, n in kept.items():
                     report.killed_by_function[f] = report.killed_by_function.get(f, 0) + n
                 for f, n in previous["total_by_function"].items():
                     if f not in changed:
                         report.total_by_function[f] = n
+                # every mutant once: an unchanged function's count is its last run's, whatever was re-tested
+                report.total = sum(report.total_by_function.values())
             print_report(report)
             write_reports([report])
             reports.append(report)

@@ -240,3 +240,29 @@ def test_survivors_merge_counts_every_mutant_once(tool, tmp_path, monkeypatch, c
     assert row["killed_by_function"] == {"summarize": 2, "clearance": 1}
     assert "mutation score: 3/4 killed (75.0 %) [survivors re-tested only]; 0 equivalent excluded; 4 mutants;" in (
         capsys.readouterr().out)
+
+
+def test_resume_of_a_run_over_some_functions_goes_on_over_those_functions(tool, tmp_path, monkeypatch, capsys):
+    """``--resume`` after a stopped ``--functions`` run hands mutmut those functions' mutants again, and the
+    report still says which; after a run over the whole module, the whole module."""
+    monkeypatch.setattr(tool, "BUILD", tmp_path)
+    seen = []
+
+    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
+        seen.append((names, resume))
+        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None, resumed=resume,
+                                   function_sha=tool.function_shas(ROOT / module))
+        verdicts = {_name("summarize", 1): "killed", _name("summarize", 2): "not checked" if not resume else "killed"}
+        tool.classify(report, verdicts, _diff, [], every_mutant=False)
+        report.stopped = bool(report.untested)
+        return report
+
+    monkeypatch.setattr(tool, "mutate_module", fake)
+    assert tool.main([MODULE, "--functions", "summarize"]) == 130
+    assert tool.main([MODULE, "--resume"]) == 0
+    assert seen[-1] == (["mpcbook.metrics.x_summarize__mutmut_*"], True)
+    assert "mutation score: 2/2 killed (100.0 %) [only summarize];" in capsys.readouterr().out
+    assert json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]["functions"] == ["summarize"]
+    assert tool.main([MODULE]) == 130  # a run over the whole module, stopped
+    assert tool.main([MODULE, "--resume"]) == 0
+    assert seen[-1] == (None, True)

@@ -428,6 +428,12 @@ def main(argv: list[str] | None = None) -> int:
                     raise UsageError(f"{module}: --functions: no function {', '.join(missing) or '(none given)'}"
                                      f" (known: {', '.join(known)})")
                 names = [_mangled(module, f) for f in functions]
+            resumed_functions = []
+            if args.resume:  # a stopped run over some functions goes on over those functions only
+                report_file = BUILD / "report.json"
+                stopped = json.loads(report_file.read_text())["modules"].get(module, {}) if report_file.exists() else {}
+                resumed_functions = stopped.get("functions", [])
+                names = [_mangled(module, f) for f in resumed_functions] or None
             if args.survivors:
                 previous = json.loads((BUILD / "report.json").read_text())["modules"].get(module, {})
                 if not previous.get("function_sha"):
@@ -446,6 +452,8 @@ def main(argv: list[str] | None = None) -> int:
                                    resume=args.resume)
             if args.functions is not None:
                 report.functions = functions
+            elif args.resume:
+                report.functions = resumed_functions
             elif args.survivors:  # the survivors of a run over some functions: still those functions only
                 report.functions = previous.get("functions", [])
             if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed

@@ -295,10 +295,10 @@ def _row_major(matrix):
 
 
 def _column(value, rows: int):
-    """A bound as a column of ``rows`` entries (a number is repeated)."""
+    """A bound as a column of ``rows`` entries: a CasADi bound has one entry per row already, a number is
+    repeated."""
     if isinstance(value, (ca.SX, ca.MX, ca.DM)):
-        value = ca.vec(value)
-        return value if value.shape[0] == rows else ca.repmat(value, rows, 1)
+        return ca.vec(value)
     return ca.DM(np.full(rows, float(value)))
 
 

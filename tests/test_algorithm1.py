@@ -132,6 +132,16 @@ def _winding(**changes):
                           vehicle=VehicleParams(m=1500.0, C_af=120_000.0))
 
 
+#: A straight road along X at 10 m/s, 0.5 m a sample (ts = 0.05 s), 120 m long.
+STRAIGHT = kinematic_reference(np.linspace(0.0, 120.0, 241), np.zeros(241), 0.05)
+
+
+def _straight(*obstacles, width_right=3.0, width_left=3.0, **changes):
+    """:data:`STRAIGHT` with these obstacles, road widths (m) and ``MPCParams(**changes)``."""
+    return ControlProblem(reference=STRAIGHT, width_right=width_right, width_left=width_left, obstacles=obstacles,
+                          mpc=MPCParams(**changes))
+
+
 Z_OFF = np.array([0.0, -0.6, 12.0, 0.2, 0.1, 0.05])
 U_OFF = np.array([0.01, 0.2])
 
@@ -369,11 +379,7 @@ def test_the_scheduled_positions_activate_rows_only_when_they_are_a_plan(compile
     """Rule 2 reads the scheduled positions of a plan. At ``k = 0`` without a plan they are the measurement,
     held, which is no plan: no row. A plan handed to ``data`` (iterated scheduling) is one, also before the
     first step."""
-    x = np.linspace(0.0, 80.0, 161)
-    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
-    off_reference = Obstacle(8.0, 2.0, 0.5)  # 2 m from the reference: rule 1 never fires
-    problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0, obstacles=(off_reference,),
-                             mpc=MPCParams())
+    problem = _straight(Obstacle(8.0, 2.0, 0.5))  # 2 m from the reference: rule 1 never fires
     N = problem.mpc.horizon
     z = np.array([8.0, 1.0, 10.0, 0.0, 0.0, 0.0])  # 0.5 m from the disc: inside the 1 m band
     assert not Algorithm1(problem, compiled=compiled).data(0, z, np.zeros(2)).obs_active.any()
@@ -516,12 +522,9 @@ def test_the_scene_is_the_road_the_box_and_each_obstacles_data_in_the_documented
     A straight road along X (2 m right, 3 m left, 0.25 m safety margin): the side is the wider gap, the road is
     blocked only when both gaps are negative (a gap of exactly 0 leaves the road open), and ``t`` is the road's
     direction at a blocking obstacle, zero otherwise."""
-    x = np.linspace(0.0, 120.0, 241)
-    problem = ControlProblem(reference=kinematic_reference(x, np.zeros_like(x), 0.05), width_right=2.0,
-                             width_left=3.0, position_bounds=(-5.0, 200.0, -10.0, 10.0),
-                             obstacles=(Obstacle(20.0, -0.5, 0.5), Obstacle(40.0, -0.5, 0.5, vx=3.0, vy=0.3),
-                                        Obstacle(60.0, 0.0, 2.75), Obstacle(80.0, 0.5, 2.75)),
-                             mpc=MPCParams(safety_margin=0.25))
+    road = _straight(Obstacle(20.0, -0.5, 0.5), Obstacle(40.0, -0.5, 0.5, vx=3.0, vy=0.3), Obstacle(60.0, 0.0, 2.75),
+                     Obstacle(80.0, 0.5, 2.75), width_right=2.0, safety_margin=0.25)
+    problem = ControlProblem(**{**road.__dict__, "position_bounds": (-5.0, 200.0, -10.0, 10.0)})
     alg = Algorithm1(problem)
     # gaps (left, right): (2.75, 0.75); the second starts right of the reference (its free side would be
     # the left) but has drifted to y = 1.21 where the car meets it: (1.04, 2.46); (0, -1); (-0.5, -0.5)
@@ -540,16 +543,10 @@ def test_the_scene_is_the_road_the_box_and_each_obstacles_data_in_the_documented
 def test_the_path_margin_of_a_straight_cruise_is_zero(compiled):
     """Driving straight at constant speed the path is its chord (no acceleration, no lateral acceleration):
     the path margin moves no row, the last step's included, and every number stays finite."""
-    x = np.linspace(0.0, 120.0, 241)
-    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
     N = MPCParams().horizon
-    window = ControlProblem(reference=reference, width_right=3.0, width_left=3.0).window(0)
-    obstacle = Obstacle(float(window[N, 0]), 0.0, 0.5)  # on the last predicted step's reference point
-    rows = []
-    for margin in (True, False):
-        problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0, obstacles=(obstacle,),
-                                 mpc=MPCParams(path_margin=margin))
-        rows.append(Algorithm1(problem, compiled=compiled).data(0, reference[0], np.zeros(2)))
+    obstacle = Obstacle(float(_straight().window(0)[N, 0]), 0.0, 0.5)  # on the last predicted step's reference point
+    rows = [Algorithm1(_straight(obstacle, path_margin=margin), compiled=compiled).data(0, STRAIGHT[0], np.zeros(2))
+            for margin in (True, False)]
     moved, plain = rows
     assert moved.obs_active[0, -1]
     for name in ("obs_a", "obs_b", "obs_c"):
@@ -617,11 +614,8 @@ def test_the_linearised_circle_rows_are_eq_7_cut_at_the_scheduled_positions(samp
 def test_rule_2_includes_a_scheduled_position_exactly_on_its_band(compiled):
     """Rule 2 fires when the scheduled position is within ``r + margin + band + vx ts`` of the centre, the
     bound included. Binary-exact numbers: 0.5 + 0.25 + 1.0 + 10 * 0.05 = 2.25 m, sampling margin off."""
-    x = np.linspace(0.0, 120.0, 241)
-    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
-    problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0,
-                             obstacles=(Obstacle(20.0, 2.5, 0.5),),  # 2.5 m off the reference: no rule 1
-                             mpc=MPCParams(safety_margin=0.25, sampling_margin=False, activation_band=1.0))
+    problem = _straight(Obstacle(20.0, 2.5, 0.5),  # 2.5 m off the reference: no rule 1
+                        safety_margin=0.25, sampling_margin=False, activation_band=1.0)
     N = problem.mpc.horizon
     plan = np.tile([20.0, 0.25, 10.0, 0.0, 0.0, 0.0], (N + 1, 1))  # 2.25 m below the centre
     on = Algorithm1(problem, compiled=compiled).data(0, plan[0], np.zeros(2), states=plan, inputs=np.zeros((N, 2)))
@@ -635,19 +629,16 @@ def test_rule_2_includes_a_scheduled_position_exactly_on_its_band(compiled):
 def test_a_linearised_circle_of_a_straight_cruise_without_the_sampling_margin_has_the_discs_radius(compiled):
     """Without the sampling margin the real-time iteration's circle is the enlarged disc itself; driving straight
     at constant speed (no in-sample deviation at all) every number stays finite."""
-    x = np.linspace(0.0, 120.0, 241)
-    reference = kinematic_reference(x, np.zeros_like(x), 0.05)
-    N = MPCParams().horizon
     obstacle = Obstacle(3.0, 0.5, 0.5)  # the reference enters the enlarged disc at steps 5-7
-    problem = ControlProblem(reference=reference, width_right=3.0, width_left=3.0, obstacles=(obstacle,),
-                             mpc=MPCParams(sampling_margin=False, safety_margin=0.25))
-    plan = np.tile(reference[0], (N + 1, 1))  # held at the start, 3 m behind the disc
-    qp = Algorithm1(problem, compiled=compiled, obstacle_rows="linearized").data(0, reference[0], np.zeros(2),
+    problem = _straight(obstacle, sampling_margin=False, safety_margin=0.25)
+    N = problem.mpc.horizon
+    plan = np.tile(STRAIGHT[0], (N + 1, 1))  # held at the start, 3 m behind the disc
+    qp = Algorithm1(problem, compiled=compiled, obstacle_rows="linearized").data(0, STRAIGHT[0], np.zeros(2),
                                                                                  states=plan, inputs=np.zeros((N, 2)))
     assert qp.obs_active.any()
     for name in ("obs_a", "obs_b", "obs_c"):
         assert np.all(np.isfinite(getattr(qp, name)))
-    d = reference[0, :2] - obstacle.center
+    d = STRAIGHT[0, :2] - obstacle.center
     R = 0.5 + 0.25
     c = d @ obstacle.center / np.linalg.norm(d) + (d @ d + R**2) / (2 * np.linalg.norm(d))
     world = qp.obs_c[qp.obs_active] + qp.obs_a[qp.obs_active] * qp.origin[0] + qp.obs_b[qp.obs_active] * qp.origin[1]

@@ -395,6 +395,12 @@ def write_reports(reports: list[ModuleReport]) -> None:
     (BUILD / "report.md").write_text("\n".join(lines) + "\n")
 
 
+def _last_run(module: str) -> dict:
+    """The module's row of ``build/mutation/report.json`` (empty before its first run)."""
+    path = BUILD / "report.json"
+    return json.loads(path.read_text())["modules"].get(module, {}) if path.exists() else {}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: parse the arguments, run the modules one by one, print and write the report."""
     parser = argparse.ArgumentParser(description="mutation testing of mpcbook's core modules (mutmut 3)")
@@ -419,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"{TABLE}: modules: {', '.join(unknown)} not listed (known: {', '.join(table)})")
         reports = []
         for module in args.modules or list(table):
-            names = None
+            names, functions = None, []
             if args.functions is not None:
                 functions = [f.strip() for f in args.functions.split(",") if f.strip()]
                 known = function_shas(ROOT / module)
@@ -428,16 +434,14 @@ def main(argv: list[str] | None = None) -> int:
                     raise UsageError(f"{module}: --functions: no function {', '.join(missing) or '(none given)'}"
                                      f" (known: {', '.join(known)})")
                 names = [_mangled(module, f) for f in functions]
-            resumed_functions = []
+            previous = _last_run(module) if args.resume or args.survivors else {}
             if args.resume:  # a stopped run over some functions goes on over those functions only
-                report_file = BUILD / "report.json"
-                stopped = json.loads(report_file.read_text())["modules"].get(module, {}) if report_file.exists() else {}
-                resumed_functions = stopped.get("functions", [])
-                names = [_mangled(module, f) for f in resumed_functions] or None
-            if args.survivors:
-                previous = json.loads((BUILD / "report.json").read_text())["modules"].get(module, {})
+                functions = previous.get("functions", [])
+                names = [_mangled(module, f) for f in functions] or None
+            if args.survivors:  # the survivors of a run over some functions: still those functions only
                 if not previous.get("function_sha"):
                     raise UsageError(f"{module}: no previous run with function hashes; run it without --survivors")
+                functions = previous.get("functions", [])
                 now = function_shas(ROOT / module)
                 changed = {f for f in set(now) | set(previous["function_sha"])
                            if now.get(f) != previous["function_sha"].get(f)}
@@ -450,12 +454,7 @@ def main(argv: list[str] | None = None) -> int:
                     continue
             report = mutate_module(module, table[module], pytest_args, equivalents, args.workers, names,
                                    resume=args.resume)
-            if args.functions is not None:
-                report.functions = functions
-            elif args.resume:
-                report.functions = resumed_functions
-            elif args.survivors:  # the survivors of a run over some functions: still those functions only
-                report.functions = previous.get("functions", [])
+            report.functions = functions
             if args.survivors:  # tests were only added: a mutant killed before in unchanged code stays killed
                 kept = {f: n for f, n in previous["killed_by_function"].items() if f not in changed}
                 report.killed += sum(kept.values())

@@ -174,23 +174,32 @@ def test_resume_keeps_mutmuts_folder_and_renews_the_copies(tool, tmp_path):
     assert not (work / "mutants").exists()
 
 
+def _scripted(tool, monkeypatch, verdicts):
+    """Replace the mutmut run: ``verdicts(names, resume)`` gives each run's verdicts; the ``(names, resume)``
+    each run was handed are recorded in the list returned. A run with untested mutants is a stopped one."""
+    seen = []
+
+    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
+        seen.append((names, resume))
+        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None, resumed=resume,
+                                   function_sha=tool.function_shas(ROOT / module))
+        tool.classify(report, verdicts(names, resume), _diff, [], every_mutant=names is None)
+        report.stopped = bool(report.untested)
+        return report
+
+    monkeypatch.setattr(tool, "mutate_module", fake)
+    return seen
+
+
 def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path, monkeypatch, capsys):
     """``--functions a,Class.b`` hands mutmut those functions' mutants only and says so in the score line and
     the report; an unknown function, two modules, or with ``--survivors``: a one-line usage error, exit 2."""
     monkeypatch.setattr(tool, "BUILD", tmp_path)
-    seen = []
-
-    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
-        seen.append(names)
-        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None,
-                                   function_sha=tool.function_shas(ROOT / module))
-        tool.classify(report, {_name("summarize", 1): "killed", _name("summarize", 2): "survived"}, _diff,
-                      [], every_mutant=False)
-        return report
-
-    monkeypatch.setattr(tool, "mutate_module", fake)
+    seen = _scripted(tool, monkeypatch, lambda names, resume: {_name("summarize", 1): "killed",
+                                                               _name("summarize", 2): "survived"})
     assert tool.main([MODULE, "--functions", "summarize, PathMetrics.extend"]) == 0
-    assert seen == [["mpcbook.metrics.x_summarize__mutmut_*", "mpcbook.metrics.xǁPathMetricsǁextend__mutmut_*"]]
+    assert seen == [(["mpcbook.metrics.x_summarize__mutmut_*", "mpcbook.metrics.xǁPathMetricsǁextend__mutmut_*"],
+                     False)]
     out = capsys.readouterr().out
     assert "mutation score: 1/2 killed (50.0 %) [only summarize, PathMetrics.extend];" in out
     row = json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]
@@ -198,7 +207,7 @@ def test_functions_mutates_only_the_named_functions_of_one_module(tool, tmp_path
     assert "(only summarize, PathMetrics.extend)" in (tmp_path / "report.md").read_text()
     # its survivors re-tested: still a run over those functions only
     assert tool.main([MODULE, "--survivors"]) == 0
-    assert seen[-1] == [_name("summarize", 2)]
+    assert seen[-1] == ([_name("summarize", 2)], False)
     assert json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]["functions"] == [
         "summarize", "PathMetrics.extend"]
     assert "[only summarize, PathMetrics.extend]" in capsys.readouterr().out
@@ -220,20 +229,10 @@ def test_survivors_merge_counts_every_mutant_once(tool, tmp_path, monkeypatch, c
     runs = iter([{_name("summarize", 1): "killed", _name("summarize", 2): "survived",
                   _name("clearance", 1): "not checked", _name("clearance", 2): "killed"},
                  {_name("summarize", 2): "killed", _name("clearance", 1): "survived"}])
-    seen = []
-
-    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
-        seen.append(names)
-        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None,
-                                   function_sha=tool.function_shas(ROOT / module))
-        tool.classify(report, next(runs), _diff, [], every_mutant=names is None)
-        report.stopped = bool(report.untested)
-        return report
-
-    monkeypatch.setattr(tool, "mutate_module", fake)
+    seen = _scripted(tool, monkeypatch, lambda names, resume: next(runs))
     assert tool.main([MODULE]) == 130  # stopped with one mutant not tested
     assert tool.main([MODULE, "--survivors"]) == 0
-    assert sorted(seen[-1]) == sorted([_name("summarize", 2), _name("clearance", 1)])
+    assert sorted(seen[-1][0]) == sorted([_name("summarize", 2), _name("clearance", 1)])
     row = json.loads((tmp_path / "report.json").read_text())["modules"][MODULE]
     assert (row["total"], row["killed"], row["counted"], row["untested"]) == (4, 3, 4, [])
     assert row["total_by_function"] == {"summarize": 2, "clearance": 2}
@@ -246,18 +245,8 @@ def test_resume_of_a_run_over_some_functions_goes_on_over_those_functions(tool, 
     """``--resume`` after a stopped ``--functions`` run hands mutmut those functions' mutants again, and the
     report still says which; after a run over the whole module, the whole module."""
     monkeypatch.setattr(tool, "BUILD", tmp_path)
-    seen = []
-
-    def fake(module, tests, pytest_args, equivalents, workers, names=None, resume=False):
-        seen.append((names, resume))
-        report = tool.ModuleReport(module=module, tests=tests, partial=names is not None, resumed=resume,
-                                   function_sha=tool.function_shas(ROOT / module))
-        verdicts = {_name("summarize", 1): "killed", _name("summarize", 2): "not checked" if not resume else "killed"}
-        tool.classify(report, verdicts, _diff, [], every_mutant=False)
-        report.stopped = bool(report.untested)
-        return report
-
-    monkeypatch.setattr(tool, "mutate_module", fake)
+    seen = _scripted(tool, monkeypatch, lambda names, resume: {
+        _name("summarize", 1): "killed", _name("summarize", 2): "killed" if resume else "not checked"})
     assert tool.main([MODULE, "--functions", "summarize"]) == 130
     assert tool.main([MODULE, "--resume"]) == 0
     assert seen[-1] == (["mpcbook.metrics.x_summarize__mutmut_*"], True)
